@@ -1,0 +1,216 @@
+"""Predictive arrival distribution: accuracy against mpmath over the whole supported box."""
+
+from __future__ import annotations
+
+import math
+
+import mpmath as mp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from app.engine import arrival_cdf, arrival_pmf
+from app.engine import _arrivals
+from tests.engine import mp_reference
+
+
+def log_uniform(lo: float, hi: float) -> st.SearchStrategy[float]:
+    return st.floats(math.log(lo), math.log(hi)).map(math.exp)
+
+
+@st.composite
+def box_params(draw: st.DrawFn) -> tuple[float, float, float, float, float]:
+    """A point of the box the issue specifies, log-uniform in every coordinate."""
+    beta = draw(log_uniform(0.01, 5000.0))
+    alpha = max(draw(log_uniform(0.001, 100.0)) * beta, 0.05)
+    total = draw(log_uniform(0.2, 10_000.0))
+    frac = draw(log_uniform(1e-4, 1.0))
+    a = max(frac * total, 0.1)
+    b = max(total - a, 0.1)
+    horizon = draw(log_uniform(0.1, 60.0))
+    return alpha, beta, a, b, horizon
+
+
+def reference(alpha: float, beta: float, a: float, b: float, horizon: float, c: int) -> float:
+    """mpmath's closed form, or its quadrature of the defining integral where hyp2f1 fails."""
+    try:
+        value = mp_reference.closed_form(alpha, beta, a, b, horizon, c)
+    except (ValueError, mp.libmp.NoConvergence):
+        return mp_reference.integral(alpha, beta, a, b, horizon, c)
+    if not 0.0 <= value <= 1.0:
+        return mp_reference.integral(alpha, beta, a, b, horizon, c)
+    return value
+
+
+def assert_accurate(got: float, params: tuple[float, ...], c: int) -> None:
+    want = reference(*params, c)  # type: ignore[arg-type]
+    if not _within(got, want):
+        # mpmath's hyp2f1 can itself lose digits for large parameters: the quadrature decides.
+        want = mp_reference.integral(*params, c)  # type: ignore[arg-type]
+    assert _within(got, want), f"P({c}) at {params}: got {got!r}, mpmath {want!r}"
+
+
+def _within(got: float, want: float) -> bool:
+    if abs(got - want) > 1e-10:
+        return False
+    return want < 1e-12 or abs(got - want) <= 1e-7 * want
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(params=box_params(), max_count=st.sampled_from([0, 5, 50, 200]), data=st.data())
+def test_pmf_matches_mpmath_over_the_box(
+    params: tuple[float, float, float, float, float], max_count: int, data: st.DataObject
+) -> None:
+    pmf = arrival_pmf(*params, max_count=max_count)
+    assert pmf.shape == (max_count + 1,)
+    counts = {0, max_count, data.draw(st.integers(0, max_count))}
+    # Also the count nearest the mean, where most of the mass is.
+    alpha, beta, a, b, horizon = params
+    counts.add(min(max_count, int(a / (a + b) * alpha / beta * horizon)))
+    for c in sorted(counts):
+        assert_accurate(float(pmf[c]), params, c)
+
+
+@settings(max_examples=200, deadline=None)
+@given(params=box_params(), max_count=st.sampled_from([1, 20, 80]))
+def test_recurrence_agrees_with_quadrature_where_trusted(
+    params: tuple[float, float, float, float, float], max_count: int
+) -> None:
+    alpha, beta, a, b, horizon = (np.array([v]) for v in params)
+    z = horizon / beta
+    logp, trusted = _arrivals._recurrence_path(alpha, a, b, z, max_count)
+    quad = np.exp(_arrivals._quadrature_logpmf(alpha, a, b, z, max_count)[0])
+    if trusted[0]:
+        fast = np.exp(logp[0])
+        assert np.all(np.abs(fast - quad) <= 1e-10)
+        big = quad >= 1e-12
+        assert np.all(np.abs(fast - quad)[big] <= 1e-8 * quad[big])
+
+
+@settings(max_examples=25, deadline=None)
+@given(params=box_params())
+def test_closed_form_reference_agrees_with_quadrature_reference(
+    params: tuple[float, float, float, float, float],
+) -> None:
+    """The two mpmath references are independent; where hyp2f1 converges they agree."""
+    try:
+        closed = mp_reference.closed_form(*params, 2)
+    except (ValueError, mp.libmp.NoConvergence):
+        return
+    if 0.0 <= closed <= 1.0:
+        assert closed == pytest.approx(mp_reference.integral(*params, 2), rel=1e-9, abs=1e-14)
+
+
+def test_naive_closed_form_in_double_precision_is_wrong_where_weak_priors_live() -> None:
+    """Why the module never evaluates 2F1 at -horizon/beta in double precision."""
+    from scipy import special
+
+    alpha, beta, a, b, horizon, c = 0.05, 0.0505, 83.67, 389.68, 27.24, 3
+    z = horizon / beta
+    log_front = (
+        special.gammaln(alpha + c)
+        - special.gammaln(c + 1)
+        - special.gammaln(alpha)
+        + special.gammaln(a + c)
+        - special.gammaln(a)
+        + special.gammaln(a + b)
+        - special.gammaln(a + b + c)
+    )
+    naive = math.exp(log_front) * z**c * special.hyp2f1(a + c, alpha + c, a + b + c, -z)
+    exact = mp_reference.integral(alpha, beta, a, b, horizon, c)
+    ours = float(arrival_pmf(alpha, beta, a, b, horizon, max_count=c)[c])
+    assert ours == pytest.approx(exact, rel=1e-9)
+    assert not math.isclose(naive, exact, rel_tol=1e-3)  # scipy 1.17 returns NaN here
+
+
+@settings(max_examples=100, deadline=None)
+@given(params=box_params(), max_count=st.integers(0, 120))
+def test_cdf_is_the_running_sum_and_monotone(
+    params: tuple[float, float, float, float, float], max_count: int
+) -> None:
+    pmf = arrival_pmf(*params, max_count=max_count)
+    cdf = arrival_cdf(*params, max_count=max_count)
+    assert np.all(pmf >= 0)
+    assert np.all(np.diff(cdf) >= 0)
+    assert np.all(cdf <= 1.0)
+    np.testing.assert_allclose(cdf, np.minimum(np.cumsum(pmf), 1.0), rtol=0, atol=1e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    alpha=log_uniform(0.05, 50.0),
+    beta=log_uniform(1.0, 500.0),
+    a=log_uniform(0.5, 50.0),
+    b=log_uniform(0.5, 500.0),
+    horizon=log_uniform(0.1, 10.0),
+)
+def test_mean_is_the_iterated_expectation(
+    alpha: float, beta: float, a: float, b: float, horizon: float
+) -> None:
+    """E[c] = a/(a+b) * alpha/beta * horizon (the paper's iterated expectation)."""
+    mean = a / (a + b) * alpha / beta * horizon
+    pmf = arrival_pmf(alpha, beta, a, b, horizon, max_count=200)
+    # Only where the truncated tail is provably negligible: P(c > 200) <= E[c] / 201.
+    if mean / 201 < 1e-12:
+        assert float(pmf.sum()) == pytest.approx(1.0, abs=1e-10)
+        assert float(np.arange(201) @ pmf) == pytest.approx(mean, rel=1e-8, abs=1e-12)
+
+
+def test_broadcasting_matches_elementwise_calls() -> None:
+    alpha = np.array([[0.5], [3.0], [40.0]])
+    beta = np.array([1.0, 10.0, 200.0, 0.02])
+    out = arrival_pmf(alpha, beta, 2.0, 30.0, 5.0, max_count=7)
+    assert out.shape == (3, 4, 8)
+    for i in range(3):
+        for j in range(4):
+            single = arrival_pmf(alpha[i, 0], beta[j], 2.0, 30.0, 5.0, max_count=7)
+            np.testing.assert_allclose(out[i, j], single, rtol=1e-13, atol=0)
+    assert arrival_pmf(1.0, 1.0, 1.0, 1.0, 1.0, max_count=3).shape == (4,)
+
+
+def test_zero_horizon_means_no_arrivals() -> None:
+    out = arrival_pmf([1.0, 2.0], 1.0, 1.0, 1.0, [0.0, 1.0], max_count=3)
+    np.testing.assert_array_equal(out[0], [1.0, 0.0, 0.0, 0.0])
+    assert out[1, 0] < 1.0
+
+
+def test_known_value_uniform_fraction_exponential_rate() -> None:
+    """alpha=1, beta=1, Beta(1,1), t=1: P(c) = int_0^1 p^c / (1+p)^(c+1) dp."""
+    got = arrival_pmf(1.0, 1.0, 1.0, 1.0, 1.0, max_count=4)
+    with mp.workdps(30):
+        want = [float(mp.quad(lambda p, c=c: p**c / (1 + p) ** (c + 1), [0, 1])) for c in range(5)]
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    assert got[0] == pytest.approx(math.log(2), rel=1e-13)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"alpha": float("nan")}, "alpha"),
+        ({"alpha": -1.0}, "alpha"),
+        ({"beta": 0.0}, "beta"),
+        ({"a": float("inf")}, "a"),
+        ({"b": -0.5}, "b"),
+        ({"horizon": -1.0}, "horizon"),
+        ({"horizon": float("nan")}, "horizon"),
+        ({"max_count": -1}, "max_count"),
+        ({"max_count": 2.5}, "max_count"),
+        ({"max_count": True}, "max_count"),
+        ({"alpha": [1.0, 2.0], "beta": [1.0, 2.0, 3.0]}, "broadcast"),
+    ],
+)
+def test_invalid_arguments_name_the_argument(kwargs: dict[str, object], name: str) -> None:
+    args: dict[str, object] = {
+        "alpha": 1.0,
+        "beta": 1.0,
+        "a": 1.0,
+        "b": 1.0,
+        "horizon": 1.0,
+        "max_count": 3,
+    }
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=name):
+        arrival_pmf(**args)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=name):
+        arrival_cdf(**args)  # type: ignore[arg-type]
