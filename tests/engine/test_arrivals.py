@@ -10,8 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from app.engine import arrival_cdf, arrival_pmf
-from app.engine import _arrivals
+from app.engine import _arrivals, arrival_cdf, arrival_pmf
 from tests.engine import mp_reference
 
 
