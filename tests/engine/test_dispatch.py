@@ -1,0 +1,134 @@
+"""One planning step end to end: forecast, allocation, assignment."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from app.engine import (
+    Beliefs,
+    arrival_cdf,
+    chance_cost_matrix,
+    forecast,
+    grid_network,
+    plan_allocation,
+    plan_step,
+)
+
+
+@pytest.fixture
+def net():  # type: ignore[no-untyped-def]
+    return grid_network(3, 3, rng=np.random.default_rng(1))
+
+
+def busy_beliefs(net, hot: int = 4) -> Beliefs:  # type: ignore[no-untyped-def]
+    """An hour of counts: pedestrians busy on the hot node's out-links, many customers there."""
+    beliefs = Beliefs.initial(net.n_links, net.n_nodes)
+    links = np.arange(net.n_links)
+    busy = np.isin(links, net.out_links(hot))
+    counts = np.where(busy, 120, 2)
+    beliefs = beliefs.observe_links(links, counts, np.full(net.n_links, 3600.0))
+    return beliefs.observe_nodes([hot, 0], [30, 0], [10, 50])
+
+
+def test_forecast_mean_and_cdf_mass(net) -> None:  # type: ignore[no-untyped-def]
+    beliefs = busy_beliefs(net)
+    fc = forecast(net, beliefs, horizon=300.0, min_count=5)
+    alpha, beta = beliefs.node_rates(net.link_origin)
+    a, b = beliefs.node_a, beliefs.node_b
+    np.testing.assert_allclose(fc.mean, a / (a + b) * alpha / beta * 300.0)
+    assert fc.cdf.shape[1] >= 6
+    assert np.all(fc.cdf[:, -1] >= 1 - 1e-9)
+    np.testing.assert_allclose(fc.cdf, arrival_cdf(alpha, beta, a, b, 300.0, fc.cdf.shape[1] - 1))
+
+
+def test_forecast_grows_the_count_range_until_the_mass_is_covered(net) -> None:  # type: ignore[no-untyped-def]
+    beliefs = busy_beliefs(net).observe_nodes([4], [5000], [0])
+    fc = forecast(net, beliefs, horizon=3600.0)
+    assert fc.mean[4] > 50
+    assert fc.cdf[4, -1] >= 1 - 1e-9
+
+
+def test_forecast_validates(net) -> None:  # type: ignore[no-untyped-def]
+    beliefs = Beliefs.initial(net.n_links, net.n_nodes)
+    with pytest.raises(ValueError, match="horizon"):
+        forecast(net, beliefs, horizon=0.0)
+    with pytest.raises(ValueError, match="min_count"):
+        forecast(net, beliefs, horizon=1.0, min_count=-1)
+    with pytest.raises(ValueError, match="beliefs"):
+        forecast(net, Beliefs.initial(3, 3), horizon=1.0)
+
+
+def brute_force(cost: np.ndarray, n_vehicles: int) -> float:
+    best = np.inf
+    for combo in itertools.product(range(n_vehicles + 1), repeat=cost.shape[0]):
+        if sum(combo) <= n_vehicles:
+            best = min(best, sum(cost[n, v] for n, v in enumerate(combo)))
+    return float(best)
+
+
+@pytest.mark.parametrize("planner", ["chance_constrained", "expected_value"])
+def test_allocation_is_optimal_for_the_planners_costs(planner: str) -> None:
+    net = grid_network(2, 3, rng=np.random.default_rng(3))
+    fc = forecast(net, busy_beliefs(net, hot=1), horizon=600.0, min_count=3)
+    plan = plan_allocation(fc, planner=planner, n_vehicles=3, eta=0.8)  # type: ignore[arg-type]
+    assert plan.vehicles.sum() <= 3
+    assert plan.objective == pytest.approx(brute_force(plan.cost, 3))
+    if planner == "chance_constrained":
+        np.testing.assert_array_equal(plan.cost, chance_cost_matrix(fc.cdf, 0.8)[:, :4])
+        assert plan.eta == 0.8
+    else:
+        np.testing.assert_allclose(plan.cost, (fc.mean[:, None] - np.arange(4)) ** 2)
+        assert plan.eta is None
+
+
+def test_the_busy_node_gets_a_vehicle_and_sensing_gets_none(net) -> None:  # type: ignore[no-untyped-def]
+    fc = forecast(net, busy_beliefs(net), horizon=300.0, min_count=2)
+    for planner in ("chance_constrained", "expected_value"):
+        plan = plan_allocation(fc, planner=planner, n_vehicles=2)  # type: ignore[arg-type]
+        assert plan.vehicles[4] >= 1
+    assert plan_allocation(fc, planner="sensing", n_vehicles=2).vehicles.sum() == 0
+
+
+def test_oracle_uses_the_true_counts(net) -> None:  # type: ignore[no-untyped-def]
+    fc = forecast(net, Beliefs.initial(net.n_links, net.n_nodes), horizon=300.0)
+    truth = np.zeros(net.n_nodes)
+    truth[7] = 2
+    plan = plan_allocation(fc, planner="oracle", n_vehicles=3, true_counts=truth)
+    assert plan.vehicles.tolist() == [0, 0, 0, 0, 0, 0, 0, 2, 0]
+    with pytest.raises(ValueError, match="true_counts"):
+        plan_allocation(fc, planner="oracle", n_vehicles=3)
+    with pytest.raises(ValueError, match="true_counts"):
+        plan_allocation(fc, planner="oracle", n_vehicles=3, true_counts=[1, 2])
+
+
+def test_plan_allocation_validates(net) -> None:  # type: ignore[no-untyped-def]
+    fc = forecast(net, Beliefs.initial(net.n_links, net.n_nodes), horizon=300.0)
+    with pytest.raises(ValueError, match="planner"):
+        plan_allocation(fc, planner="greedy", n_vehicles=1)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="eta"):
+        plan_allocation(fc, planner="chance_constrained", n_vehicles=1, eta=1.0)
+    with pytest.raises(ValueError, match="n_vehicles"):
+        plan_allocation(fc, planner="expected_value", n_vehicles=-1)
+
+
+def test_plan_step_orders_every_vehicle(net) -> None:  # type: ignore[no-untyped-def]
+    beliefs = busy_beliefs(net)
+    nodes = [0, 8, 2, 6]
+    step = plan_step(net, beliefs, nodes, [True, True, False, True], [-1, -1, -1, -1])
+    kinds = step.assignment.kind
+    assert kinds[2] == "serve"
+    waiting = [v for v, k in enumerate(kinds) if k == "wait"]
+    assert len(waiting) == int(step.plan.vehicles.sum())
+    assert np.bincount(step.assignment.slot[waiting], minlength=net.n_nodes).tolist() == (
+        step.plan.vehicles.tolist()
+    )
+    for v, k in enumerate(kinds):
+        if k == "explore":
+            route = net.routes[step.assignment.route[v]]
+            assert net.link_origin[route[0]] == nodes[v]
+    again = plan_step(net, beliefs, nodes, [True, True, False, True], [-1, -1, -1, -1])
+    assert again.assignment.kind == kinds
+    np.testing.assert_array_equal(again.assignment.route, step.assignment.route)
