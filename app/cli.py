@@ -99,9 +99,100 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.main import create_app
+    from app.observability import configure_logging
+    from app.settings import Settings
+
+    settings = Settings()
+    configure_logging(settings.log_level)
+    if args.workers > 1:
+        uvicorn.run(
+            "app.main:create_app",
+            factory=True,
+            host=args.host,
+            port=args.port,
+            workers=args.workers,
+            log_config=None,
+            access_log=False,
+        )
+    else:
+        uvicorn.run(
+            create_app(settings),
+            host=args.host,
+            port=args.port,
+            log_config=None,
+            access_log=False,
+        )
+    return 0
+
+
+def _db(args: argparse.Namespace) -> int:
+    from app import migrate
+    from app.settings import Settings
+
+    settings = Settings()
+    if args.db_command == "upgrade":
+        migrate.upgrade(settings.database_url, args.revision)
+        print(f"database upgraded to {args.revision}")
+        return 0
+    if args.db_command == "downgrade":
+        migrate.downgrade(settings.database_url, args.revision)
+        print(f"database downgraded to {args.revision}")
+        return 0
+    from app.db import create_db_engine, create_session_factory
+    from app.observations.rebuild import rebuild
+
+    engine = create_db_engine(settings.database_url)
+    factory = create_session_factory(engine)
+    with factory.begin() as session:
+        result = rebuild(session, settings.horizon_s, settings.route_links, fix=not args.check)
+    engine.dispose()
+    for line in result.differences:
+        print(line)
+    verb = "differ from" if args.check else "were rewritten from"
+    print(f"replayed {result.batches} batches; {len(result.differences)} statistics {verb} the log")
+    return 1 if (args.check and result.differences) else 0
+
+
+def _openapi(args: argparse.Namespace) -> int:
+    from app.openapi_spec import openapi_text
+
+    text = openapi_text()
+    if args.output == "-":
+        sys.stdout.write(text)
+    else:
+        Path(args.output).write_text(text)
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hailfleet", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
+
+    serve = sub.add_parser("serve", help="run the dispatcher service")
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument("--workers", type=int, default=1)
+    serve.set_defaults(func=_serve)
+
+    db = sub.add_parser("db", help="database migrations and the event log")
+    db_sub = db.add_subparsers(dest="db_command", required=True)
+    up = db_sub.add_parser("upgrade", help="apply migrations")
+    up.add_argument("revision", nargs="?", default="head")
+    up.set_defaults(func=_db)
+    down = db_sub.add_parser("downgrade", help="revert migrations")
+    down.add_argument("revision", nargs="?", default="base")
+    down.set_defaults(func=_db)
+    rb = db_sub.add_parser("rebuild", help="recompute the posteriors from the event log")
+    rb.add_argument("--check", action="store_true", help="only report differences (exit 1)")
+    rb.set_defaults(func=_db)
+
+    spec = sub.add_parser("openapi", help="write the OpenAPI document")
+    spec.add_argument("-o", "--output", default="openapi/openapi.json")
+    spec.set_defaults(func=_openapi)
 
     demo = sub.add_parser("demo", help="plan one horizon on a synthetic network")
     demo.add_argument("--seed", type=int, default=7)

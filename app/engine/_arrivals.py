@@ -41,6 +41,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import special
 
+from app.engine._validation import broadcast, integer, real_array
+
 __all__ = ["arrival_cdf", "arrival_pmf"]
 
 FloatArray = npt.NDArray[np.float64]
@@ -124,27 +126,15 @@ def _validate(
     horizon: npt.ArrayLike,
     max_count: int,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    if isinstance(max_count, bool) or not isinstance(max_count, (int, np.integer)):
-        raise ValueError(f"max_count must be an integer, got {max_count!r}")
-    if max_count < 0:
-        raise ValueError(f"max_count must be >= 0, got {max_count}")
-    named = {"alpha": alpha, "beta": beta, "a": a, "b": b, "horizon": horizon}
-    arrays: dict[str, FloatArray] = {}
-    for name, value in named.items():
-        arr = np.asarray(value, dtype=np.float64)
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be finite (no NaN or inf)")
-        if name == "horizon":
-            if np.any(arr < 0):
-                raise ValueError("horizon must be >= 0")
-        elif np.any(arr <= 0):
-            raise ValueError(f"{name} must be > 0")
-        arrays[name] = arr
-    try:
-        out = np.broadcast_arrays(*arrays.values())
-    except ValueError as exc:
-        shapes = ", ".join(f"{k}{v.shape}" for k, v in arrays.items())
-        raise ValueError(f"alpha, beta, a, b and horizon do not broadcast: {shapes}") from exc
+    integer(max_count, "max_count")
+    arrays = {
+        "alpha": real_array(alpha, "alpha", ndim=None, coerce=True, positive=True),
+        "beta": real_array(beta, "beta", ndim=None, coerce=True, positive=True),
+        "a": real_array(a, "a", ndim=None, coerce=True, positive=True),
+        "b": real_array(b, "b", ndim=None, coerce=True, positive=True),
+        "horizon": real_array(horizon, "horizon", ndim=None, coerce=True, nonnegative=True),
+    }
+    out = broadcast(arrays)
     al, be, aa, bb, hh = (np.array(o, dtype=np.float64) for o in out)
     return al, be, aa, bb, hh
 

@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from app.engine._validation import index_array, real_array
 from app.engine.exploration import _check_posterior, _visit_counts, plan_exploration
 from app.engine.network import Network
 
@@ -79,33 +80,8 @@ class Assignment:
         object.__setattr__(self, "kind", kind)
 
 
-def _indices(values: npt.ArrayLike, name: str, low: int, high: int) -> IndexArray:
-    arr = np.asarray(values)
-    if arr.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional, got shape {arr.shape}")
-    if arr.size and not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"{name} must hold integer node indices, got dtype {arr.dtype}")
-    out = arr.astype(np.intp)
-    bad = np.nonzero((out < low) | (out >= high))[0]
-    if bad.size:
-        i = int(bad[0])
-        raise ValueError(f"{name}[{i}] = {out[i]} is not in [{low}, {high})")
-    return out
-
-
 def _plan(plan: npt.ArrayLike, n_nodes: int) -> IndexArray:
-    arr = np.asarray(plan)
-    if arr.shape != (n_nodes,):
-        raise ValueError(f"plan must have shape ({n_nodes},), got {arr.shape}")
-    if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
-        raise ValueError(f"plan must hold vehicle counts, got dtype {arr.dtype}")
-    values = arr.astype(np.float64)
-    bad = np.nonzero(~np.isfinite(values) | (values != np.round(values)))[0]
-    if bad.size:
-        raise ValueError(f"plan[{bad[0]}] = {arr[bad[0]]} is not a whole number")
-    neg = np.nonzero(values < 0)[0]
-    if neg.size:
-        raise ValueError(f"plan[{neg[0]}] = {arr[neg[0]]} must be >= 0")
+    values = real_array(plan, "plan", shape=(n_nodes,), integral=True, nonnegative=True)
     return values.astype(np.intp)
 
 
@@ -191,13 +167,13 @@ def assign_vehicles(
     """
     n = network.n_nodes
     want = _plan(plan, n)
-    node = _indices(vehicle_node, "vehicle_node", 0, n)
+    node = index_array(vehicle_node, "vehicle_node", high=n)
     n_vehicles = node.size
     free = _free(vehicle_free, n_vehicles)
     held = np.asarray(vehicle_slot)
     if held.shape != (n_vehicles,):
         raise ValueError(f"vehicle_slot must have shape ({n_vehicles},), got {held.shape}")
-    held = _indices(held, "vehicle_slot", -1, n)
+    held = index_array(held, "vehicle_slot", low=-1, high=n)
     if int(want.sum()) > n_vehicles:
         raise ValueError(
             f"plan asks for {int(want.sum())} waiting vehicles but the fleet has {n_vehicles}"

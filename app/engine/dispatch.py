@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from app.engine._arrivals import arrival_cdf
+from app.engine._validation import integer, real_array
 from app.engine.assignment import Assignment, assign_vehicles
 from app.engine.network import Network
 from app.engine.planning import allocate, chance_cost_matrix, expected_value_cost, sensing_plan
@@ -143,8 +144,7 @@ def forecast(network: Network, beliefs: Beliefs, *, horizon: float, min_count: i
     """
     if not (isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0):
         raise ValueError(f"horizon must be a positive finite number of seconds, got {horizon!r}")
-    if isinstance(min_count, bool) or not isinstance(min_count, int) or min_count < 0:
-        raise ValueError(f"min_count must be a non-negative integer, got {min_count!r}")
+    integer(min_count, "min_count", allow_numpy=False)
     if beliefs.n_links != network.n_links or beliefs.n_nodes != network.n_nodes:
         raise ValueError(
             f"beliefs has {beliefs.n_links} links and {beliefs.n_nodes} nodes, the network "
@@ -214,8 +214,7 @@ def plan_allocation(
     """
     if planner not in PLANNERS:
         raise ValueError(f"planner must be one of {PLANNERS}, got {planner!r}")
-    if isinstance(n_vehicles, bool) or not isinstance(n_vehicles, int) or n_vehicles < 0:
-        raise ValueError(f"n_vehicles must be a non-negative integer, got {n_vehicles!r}")
+    integer(n_vehicles, "n_vehicles", allow_numpy=False)
     n_nodes = fc.mean.shape[0]
     if planner == "sensing":
         vehicles = np.asarray(sensing_plan(n_nodes), dtype=np.int64)
@@ -235,9 +234,9 @@ def plan_allocation(
     else:
         if true_counts is None:
             raise ValueError("true_counts is required by the oracle planner")
-        counts = np.asarray(true_counts, dtype=np.float64)
-        if counts.shape != (n_nodes,) or not np.all(np.isfinite(counts)) or np.any(counts < 0):
-            raise ValueError(f"true_counts must be {n_nodes} non-negative counts")
+        counts = real_array(
+            true_counts, "true_counts", shape=(n_nodes,), coerce=True, nonnegative=True
+        )
         cost = np.asarray(expected_value_cost(counts, n_vehicles), dtype=np.float64)
     vehicles = np.asarray(allocate(cost, n_vehicles), dtype=np.int64)
     objective = float(cost[np.arange(n_nodes), vehicles].sum())

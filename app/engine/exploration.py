@@ -22,6 +22,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
+from app.engine._validation import broadcast, index_array, real_array
 from app.engine.network import Network
 
 __all__ = ["plan_exploration", "route_gains", "variance_reduction"]
@@ -33,36 +34,20 @@ FloatArray = npt.NDArray[np.float64]
 _TIE_RTOL: Final = 1e-12
 
 
-def _posterior(values: npt.ArrayLike, name: str, n_links: int) -> FloatArray:
-    arr = np.array(values, dtype=np.float64)
-    if arr.shape != (n_links,):
-        raise ValueError(f"{name} must have shape ({n_links},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
-    if np.any(arr <= 0):
-        i = int(np.argmax(arr <= 0))
-        raise ValueError(f"{name} must be > 0, got {name}[{i}] = {arr[i]}")
-    return arr
-
-
 def _visit_counts(values: npt.ArrayLike | None, name: str, n_links: int) -> FloatArray:
     if values is None:
         return np.zeros(n_links)
-    arr = np.array(values, dtype=np.float64)
-    if arr.shape != (n_links,):
-        raise ValueError(f"{name} must have shape ({n_links},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
-    if np.any(arr < 0):
-        i = int(np.argmax(arr < 0))
-        raise ValueError(f"{name} must be >= 0, got {name}[{i}] = {arr[i]}")
-    return arr
+    return real_array(values, name, shape=(n_links,), coerce=True, nonnegative=True)
 
 
 def _check_posterior(
     network: Network, alpha: npt.ArrayLike, beta: npt.ArrayLike
 ) -> tuple[FloatArray, FloatArray]:
-    return _posterior(alpha, "alpha", network.n_links), _posterior(beta, "beta", network.n_links)
+    shape = (network.n_links,)
+    return (
+        real_array(alpha, "alpha", shape=shape, coerce=True, positive=True),
+        real_array(beta, "beta", shape=shape, coerce=True, positive=True),
+    )
 
 
 def variance_reduction(
@@ -98,22 +83,13 @@ def variance_reduction(
     >>> variance_reduction(2.0, 1.0, 1.0, [0, 1, 3]).tolist()
     [0.0, 1.0, 1.5]
     """
-    named = {"alpha": alpha, "beta": beta, "link_time": link_time, "visits": visits}
-    arrays: dict[str, FloatArray] = {}
-    for name, value in named.items():
-        arr = np.asarray(value, dtype=np.float64)
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be finite (no NaN or inf)")
-        if name in ("alpha", "beta") and np.any(arr <= 0):
-            raise ValueError(f"{name} must be > 0")
-        if name in ("link_time", "visits") and np.any(arr < 0):
-            raise ValueError(f"{name} must be >= 0")
-        arrays[name] = arr
-    try:
-        a, b, t, x = np.broadcast_arrays(*arrays.values())
-    except ValueError as exc:
-        shapes = ", ".join(f"{k}{v.shape}" for k, v in arrays.items())
-        raise ValueError(f"alpha, beta, link_time and visits do not broadcast: {shapes}") from exc
+    arrays = {
+        "alpha": real_array(alpha, "alpha", ndim=None, coerce=True, positive=True),
+        "beta": real_array(beta, "beta", ndim=None, coerce=True, positive=True),
+        "link_time": real_array(link_time, "link_time", ndim=None, coerce=True, nonnegative=True),
+        "visits": real_array(visits, "visits", ndim=None, coerce=True, nonnegative=True),
+    }
+    a, b, t, x = broadcast(arrays)
     tx = t * x
     out: FloatArray = a * tx / (b * b * (b + tx))
     return out
@@ -161,12 +137,8 @@ def route_gains(
     """
     a, b = _check_posterior(network, alpha, beta)
     x = _visit_counts(visits, "visits", network.n_links)
-    r = np.asarray(routes)
-    if r.ndim != 2 or (r.size and not np.issubdtype(r.dtype, np.integer)):
-        raise ValueError(f"routes must be a 2-D array of link indices, got shape {r.shape}")
-    if r.size and (r.min() < 0 or r.max() >= network.n_links):
-        raise ValueError(f"routes must hold link indices in [0, {network.n_links})")
-    return _gains(a, b, network.link_time, x, r.astype(np.intp))
+    r = index_array(routes, "routes", high=network.n_links, ndim=2)
+    return _gains(a, b, network.link_time, x, r)
 
 
 def _gains(
@@ -236,16 +208,7 @@ def plan_exploration(
     """
     a, b = _check_posterior(network, alpha, beta)
     x = _visit_counts(visits, "visits", network.n_links).copy()
-    nodes = np.asarray(start_nodes)
-    if nodes.ndim != 1:
-        raise ValueError(f"start_nodes must be one-dimensional, got shape {nodes.shape}")
-    if nodes.size and not np.issubdtype(nodes.dtype, np.integer):
-        raise ValueError(f"start_nodes must hold integer node indices, got dtype {nodes.dtype}")
-    bad = np.nonzero((nodes < 0) | (nodes >= network.n_nodes))[0]
-    if bad.size:
-        raise ValueError(
-            f"start_nodes[{bad[0]}] = {nodes[bad[0]]} is not a node index in [0, {network.n_nodes})"
-        )
+    nodes = index_array(start_nodes, "start_nodes", high=network.n_nodes)
     routes, offsets = network.routes, network.route_offsets
     t = network.link_time
     chosen: list[int] = []

@@ -24,6 +24,8 @@ import numpy.typing as npt
 from scipy import sparse
 from scipy.sparse import csgraph
 
+from app.engine._validation import index_array, integer, positive_float, real_number
+
 __all__ = ["Network", "Speeds", "grid_network", "random_city_network"]
 
 FloatArray = npt.NDArray[np.float64]
@@ -67,12 +69,7 @@ class Speeds:
 
     def __post_init__(self) -> None:
         for name in ("street", "path", "pedestrian"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
-                raise ValueError(f"Speeds.{name} must be a number, got {value!r}")
-            speed = float(value)
-            if not (math.isfinite(speed) and speed > 0):
-                raise ValueError(f"Speeds.{name} must be finite and > 0, got {value!r}")
+            speed = positive_float(getattr(self, name), f"Speeds.{name}", allow_complex=True)
             object.__setattr__(self, name, speed)
 
 
@@ -84,24 +81,10 @@ def _readonly(array: npt.NDArray[Any]) -> npt.NDArray[Any]:
     return array
 
 
-def _positive_int(value: object, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if value < 1:
-        raise ValueError(f"{name} must be >= 1, got {value}")
-    return int(value)
-
-
 def _normalise_id(value: object, where: str) -> str:
     if isinstance(value, bool) or not isinstance(value, (str, int, np.integer)):
         raise ValueError(f"{where}: id must be a str or int, got {value!r}")
     return str(value)
-
-
-def _as_float(value: object, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
-        raise ValueError(f"{where} must be a number, got {value!r}")
-    return float(value)
 
 
 def _field(item: object, key: str, where: str) -> object:
@@ -110,19 +93,6 @@ def _field(item: object, key: str, where: str) -> object:
     if key not in item:
         raise ValueError(f"{where} is missing {key!r}")
     return item[key]
-
-
-def _index_array(values: npt.ArrayLike, name: str, size: int) -> IndexArray:
-    arr = np.asarray(values)
-    if arr.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional, got shape {arr.shape}")
-    if arr.size and not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"{name} must hold integer indices, got dtype {arr.dtype}")
-    out = arr.astype(np.intp)
-    bad = np.nonzero((out < 0) | (out >= size))[0]
-    if bad.size:
-        raise ValueError(f"{name}[{bad[0]}] = {out[bad[0]]} is not a node index in [0, {size})")
-    return out
 
 
 def _successors(
@@ -321,8 +291,8 @@ class Network:
     ) -> None:
         if not isinstance(speeds, Speeds):
             raise ValueError(f"speeds must be a Speeds, got {type(speeds).__name__}")
-        route_links = _positive_int(route_links, "route_links")
-        max_routes_per_node = _positive_int(max_routes_per_node, "max_routes_per_node")
+        route_links = integer(route_links, "route_links", low=1)
+        max_routes_per_node = integer(max_routes_per_node, "max_routes_per_node", low=1)
 
         ids = tuple(_normalise_id(v, f"node_ids[{i}]") for i, v in enumerate(node_ids))
         if not ids:
@@ -344,8 +314,8 @@ class Network:
                 f"node {ids[i]!r} has non-finite coordinates ({coords[i, 0]}, {coords[i, 1]})"
             )
 
-        origin = _index_array(link_origin, "link_origin", n)
-        dest = _index_array(link_destination, "link_destination", n)
+        origin = index_array(link_origin, "link_origin", high=n)
+        dest = index_array(link_destination, "link_destination", high=n)
         length = np.array(link_length, dtype=np.float64)
         street = np.asarray(link_is_street)
         n_links = origin.size
@@ -504,8 +474,8 @@ class Network:
             ids.append(node_id)
             xy.append(
                 (
-                    _as_float(_field(node, "x", where), f"{where}['x']"),
-                    _as_float(_field(node, "y", where), f"{where}['y']"),
+                    real_number(_field(node, "x", where), f"{where}['x']", allow_complex=True),
+                    real_number(_field(node, "y", where), f"{where}['y']", allow_complex=True),
                 )
             )
 
@@ -533,7 +503,11 @@ class Network:
                 )
             origin.append(position[o])
             dest.append(position[d])
-            length.append(_as_float(_field(link, "length", where), f"link {lid!r} length"))
+            length.append(
+                real_number(
+                    _field(link, "length", where), f"link {lid!r} length", allow_complex=True
+                )
+            )
             street.append(kind == "street")
             lids.append(lid)
         return cls(
@@ -970,17 +944,12 @@ def grid_network(
     >>> net.n_nodes, net.n_links, int(net.link_is_street.sum())
     (6, 14, 8)
     """
-    rows = _positive_int(rows, "rows")
-    cols = _positive_int(cols, "cols")
+    rows = integer(rows, "rows", low=1)
+    cols = integer(cols, "cols", low=1)
     if rows * cols < 2:
         raise ValueError(f"rows * cols must be >= 2, got {rows} * {cols}")
-    spacing = _as_float(spacing, "spacing")
-    if not (math.isfinite(spacing) and spacing > 0):
-        raise ValueError(f"spacing must be finite and > 0, got {spacing}")
-    if isinstance(path_every, bool) or not isinstance(path_every, (int, np.integer)):
-        raise ValueError(f"path_every must be an integer, got {path_every!r}")
-    if path_every < 0:
-        raise ValueError(f"path_every must be >= 0, got {path_every}")
+    spacing = positive_float(spacing, "spacing", allow_complex=True)
+    path_every = integer(path_every, "path_every")
     if rng is not None and not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
 
@@ -1060,23 +1029,17 @@ def random_city_network(
     >>> net.n_nodes, 2.5 < net.n_links / net.n_nodes < 3.5
     (400, True)
     """
-    if isinstance(n_nodes, bool) or not isinstance(n_nodes, (int, np.integer)):
-        raise ValueError(f"n_nodes must be an integer, got {n_nodes!r}")
-    if n_nodes < 2:
-        raise ValueError(f"n_nodes must be >= 2, got {n_nodes}")
+    n = integer(n_nodes, "n_nodes", low=2)
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    spacing = _as_float(spacing, "spacing")
-    if not (math.isfinite(spacing) and spacing > 0):
-        raise ValueError(f"spacing must be finite and > 0, got {spacing}")
-    jitter = _as_float(jitter, "jitter")
+    spacing = positive_float(spacing, "spacing", allow_complex=True)
+    jitter = real_number(jitter, "jitter", allow_complex=True)
     if not 0 <= jitter < 0.5:
         raise ValueError(f"jitter must be in [0, 0.5), got {jitter}")
-    path_fraction = _as_float(path_fraction, "path_fraction")
+    path_fraction = real_number(path_fraction, "path_fraction", allow_complex=True)
     if not 0 <= path_fraction <= 1:
         raise ValueError(f"path_fraction must be in [0, 1], got {path_fraction}")
 
-    n = int(n_nodes)
     cols = math.ceil(math.sqrt(n))
     node = np.arange(n)
     row, col = np.divmod(node, cols)

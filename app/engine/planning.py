@@ -23,6 +23,8 @@ import numpy as np
 import numpy.typing as npt
 from ortools.sat.python import cp_model
 
+from app.engine._validation import integer, real_array
+
 __all__ = [
     "allocate",
     "allocation_cost",
@@ -43,30 +45,8 @@ _COST_BOUND: Final = 2.0**52
 _NO_OPTION: Final = np.iinfo(np.int64).max
 
 
-def _count(value: int, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if value < 0:
-        raise ValueError(f"{name} must be >= 0, got {value}")
-    return int(value)
-
-
-def _real_array(value: npt.ArrayLike, name: str, ndim: int) -> FloatArray:
-    arr = np.asarray(value)
-    if arr.dtype == np.bool_ or not (
-        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
-    ):
-        raise ValueError(f"{name} must be a real-valued array, got dtype {arr.dtype}")
-    if arr.ndim != ndim:
-        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
-    out = arr.astype(np.float64)
-    if not np.all(np.isfinite(out)):
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
-    return out
-
-
 def _cost_matrix(cost: npt.ArrayLike, n_vehicles: int) -> FloatArray:
-    c = _real_array(cost, "cost", 2)
+    c = real_array(cost, "cost", ndim=2)
     if c.shape[1] != n_vehicles + 1:
         raise ValueError(
             f"cost must have n_vehicles + 1 = {n_vehicles + 1} columns, got shape {c.shape}"
@@ -153,7 +133,7 @@ def allocate(cost: npt.ArrayLike, n_vehicles: int) -> IntArray:
     >>> allocate([[1.0, 0.0, 1.0, 4.0], [0.0, 1.0, 4.0, 9.0]], 3).tolist()  # no solver needed
     [1, 0]
     """
-    budget = _count(n_vehicles, "n_vehicles")
+    budget = integer(n_vehicles, "n_vehicles")
     return _allocate(_cost_matrix(cost, budget), budget)[0]
 
 
@@ -324,16 +304,8 @@ def allocation_cost(cost: npt.ArrayLike, allocation: npt.ArrayLike) -> float:
     >>> allocation_cost([[4.0, 1.0, 0.0], [9.0, 4.0, 1.0]], [1, 1])
     5.0
     """
-    c = _real_array(cost, "cost", 2)
-    v = np.asarray(allocation)
-    if v.ndim != 1 or v.shape[0] != c.shape[0]:
-        raise ValueError(f"allocation must have shape ({c.shape[0]},), got {v.shape}")
-    if v.dtype == np.bool_ or not (
-        np.issubdtype(v.dtype, np.integer) or np.issubdtype(v.dtype, np.floating)
-    ):
-        raise ValueError(f"allocation must hold integers, got dtype {v.dtype}")
-    if not np.all(np.isfinite(v)) or np.any(v != np.round(v)):
-        raise ValueError("allocation must hold integers")
+    c = real_array(cost, "cost", ndim=2)
+    v = real_array(allocation, "allocation", shape=(c.shape[0],), integral=True)
     if np.any(v < 0) or np.any(v >= c.shape[1]):
         raise ValueError(f"allocation must lie in [0, {c.shape[1] - 1}]")
     return float(c[np.arange(c.shape[0]), v.astype(np.int64)].sum())
@@ -369,10 +341,8 @@ def expected_value_cost(mean: npt.ArrayLike, n_vehicles: int) -> FloatArray:
     >>> expected_value_cost([1.5], 2).tolist()
     [[2.25, 0.25, 0.25]]
     """
-    budget = _count(n_vehicles, "n_vehicles")
-    m = _real_array(mean, "mean", 1)
-    if np.any(m < 0):
-        raise ValueError("mean must be >= 0")
+    budget = integer(n_vehicles, "n_vehicles")
+    m = real_array(mean, "mean", nonnegative=True)
     d = m[:, None] - np.arange(budget + 1, dtype=np.float64)[None, :]
     out: FloatArray = d * d
     return out
@@ -404,10 +374,8 @@ def oracle_cost(true_counts: npt.ArrayLike, n_vehicles: int) -> FloatArray:
     >>> oracle_cost([2], 3).tolist()
     [[4.0, 1.0, 0.0, 1.0]]
     """
-    counts = _real_array(true_counts, "true_counts", 1)
-    if np.any(counts < 0) or np.any(counts != np.rint(counts)):
-        raise ValueError("true_counts must hold non-negative integers")
-    budget = _count(n_vehicles, "n_vehicles")
+    counts = real_array(true_counts, "true_counts", integral=True, nonnegative=True)
+    budget = integer(n_vehicles, "n_vehicles")
     return expected_value_cost(counts, budget)
 
 
@@ -447,7 +415,7 @@ def chance_cost_matrix(cdf: npt.ArrayLike, eta: npt.ArrayLike) -> FloatArray:
     >>> chance_cost_matrix([list(np.cumsum(pmf))], 0.75).tolist()
     [[1.0, 1.0, 4.0]]
     """
-    F = _real_array(cdf, "cdf", 2)
+    F = real_array(cdf, "cdf", ndim=2)
     n_nodes, width = F.shape
     if width == 0:
         raise ValueError("cdf must have at least one count (shape (n_nodes, K + 1))")
@@ -455,11 +423,7 @@ def chance_cost_matrix(cdf: npt.ArrayLike, eta: npt.ArrayLike) -> FloatArray:
         raise ValueError("cdf must lie in [0, 1]")
     if np.any(np.diff(F, axis=1) < 0.0):
         raise ValueError("cdf must be non-decreasing along each row")
-    e = np.asarray(eta)
-    if e.dtype == np.bool_ or not (
-        np.issubdtype(e.dtype, np.integer) or np.issubdtype(e.dtype, np.floating)
-    ):
-        raise ValueError(f"eta must be a real number in (0, 1), got dtype {e.dtype}")
+    e = real_array(eta, "eta", ndim=None)
     if e.ndim > 1 or (e.ndim == 1 and e.shape[0] != n_nodes):
         raise ValueError(f"eta must be a scalar or have shape ({n_nodes},), got {e.shape}")
     eta_n = np.broadcast_to(e.astype(np.float64), (n_nodes,))
@@ -519,4 +483,4 @@ def sensing_plan(n_nodes: int) -> IntArray:
     >>> sensing_plan(3).tolist()
     [0, 0, 0]
     """
-    return np.zeros(_count(n_nodes, "n_nodes"), dtype=np.int64)
+    return np.zeros(integer(n_nodes, "n_nodes"), dtype=np.int64)

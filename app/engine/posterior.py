@@ -16,11 +16,12 @@ Everything here is a pure function of its arguments: inputs are never mutated.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+
+from app.engine._validation import index_array, integer, positive_float, real_array
 
 __all__ = [
     "Beliefs",
@@ -33,68 +34,19 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
-
-
-def _positive_float(value: float, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    out = float(value)
-    if not math.isfinite(out) or out <= 0.0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return out
-
-
-def _count(value: int, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if value < 0:
-        raise ValueError(f"{name} must be >= 0, got {value}")
-    return int(value)
-
-
-def _vector(value: npt.ArrayLike, name: str) -> FloatArray:
-    arr = np.asarray(value)
-    if arr.dtype == np.bool_ or not (
-        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
-    ):
-        raise ValueError(f"{name} must be a real-valued array, got dtype {arr.dtype}")
-    arr = np.atleast_1d(arr.astype(np.float64))
-    if arr.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
-    return arr
+IndexArray = npt.NDArray[np.intp]
 
 
 def _hyper(value: npt.ArrayLike, name: str) -> FloatArray:
-    arr = _vector(value, name)
-    if np.any(arr <= 0.0):
-        raise ValueError(f"{name} must be > 0")
-    return arr
+    return real_array(value, name, allow_scalar=True, positive=True)
 
 
 def _nonnegative(value: npt.ArrayLike, name: str) -> FloatArray:
-    arr = _vector(value, name)
-    if np.any(arr < 0.0):
-        raise ValueError(f"{name} must be >= 0")
-    return arr
+    return real_array(value, name, allow_scalar=True, nonnegative=True)
 
 
-def _indices(value: npt.ArrayLike, size: int, name: str) -> IntArray:
-    arr = np.atleast_1d(np.asarray(value))
-    if arr.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional, got shape {arr.shape}")
-    if arr.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    if np.issubdtype(arr.dtype, np.floating):
-        if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
-            raise ValueError(f"{name} must hold integer indices")
-    elif arr.dtype == np.bool_ or not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"{name} must hold integer indices, got dtype {arr.dtype}")
-    if np.any(arr < 0) or np.any(arr >= size):
-        raise ValueError(f"{name} must hold indices in [0, {size}), got {arr.min()}..{arr.max()}")
-    return arr.astype(np.int64)
+def _indices(value: npt.ArrayLike, size: int, name: str) -> IndexArray:
+    return index_array(value, name, high=size, allow_scalar=True, allow_integral_floats=True)
 
 
 def _same_length(names: tuple[str, ...], *arrays: npt.NDArray[np.generic]) -> None:
@@ -164,7 +116,7 @@ class Prior:
 
     def __post_init__(self) -> None:
         for name in ("link_alpha", "link_beta", "fraction_a", "fraction_b"):
-            object.__setattr__(self, name, _positive_float(getattr(self, name), name))
+            object.__setattr__(self, name, positive_float(getattr(self, name), name))
 
 
 def gamma_mean_var(alpha: npt.ArrayLike, beta: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -361,9 +313,7 @@ def node_rates(
     al = _hyper(alpha, "alpha")
     be = _hyper(beta, "beta")
     _same_length(("alpha", "beta"), al, be)
-    n = _count(n_nodes, "n_nodes")
-    if n == 0:
-        raise ValueError("n_nodes must be >= 1")
+    n = integer(n_nodes, "n_nodes", low=1)
     origin = _indices(link_origin, n, "link_origin")
     _same_length(("alpha", "link_origin"), al, origin)
     mean = al / be
@@ -461,8 +411,8 @@ class Beliefs:
         >>> Beliefs.initial(2, 1, Prior(link_beta=30.0)).link_beta.tolist()
         [30.0, 30.0]
         """
-        nl = _count(n_links, "n_links")
-        nn = _count(n_nodes, "n_nodes")
+        nl = integer(n_links, "n_links")
+        nn = integer(n_nodes, "n_nodes")
         if prior is None:
             prior = Prior()
         elif not isinstance(prior, Prior):

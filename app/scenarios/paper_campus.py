@@ -11,9 +11,9 @@ Generator rule
 --------------
 Everything random comes from one ``numpy.random.Generator``; attempt ``k = 0, 1, ...`` uses
 ``numpy.random.default_rng(seed)`` for ``k = 0`` and ``numpy.random.default_rng([seed, k])``
-afterwards, and the first attempt that passes every check below is returned (at most
-``64`` attempts; no seed that needs more than a handful is known).  Within an attempt the draws
-are made in exactly this order:
+afterwards, and the first attempt that passes every check below is returned (at most 64
+attempts; every seed in ``0..9999`` passes at its first attempt, so retries are a safety net).
+Within an attempt the draws are made in exactly this order:
 
 1. Layout.  A grid of 7 columns ``c = 0..6`` by 5 rows ``r = 0..4`` (grid index
    ``g = 7 r + c``) with spacing ``dx = 800 / 6`` and ``dy = 500 / 4`` metres spans the
@@ -29,8 +29,9 @@ are made in exactly this order:
    moves along the side by ``0.2 J[g, 0] dx``; a point on the west or east side (not a corner)
    by ``0.2 J[g, 1] dy``; corners stay.  Then every border point moves outwards, away from the
    campus, by ``12 sin(pi s)`` metres, where ``s = x / 800`` on the south and north sides and
-   ``s = y / 500`` on the west and east sides, which bows every side slightly so that all 20
-   border points are corners of the convex hull.  Coordinates are rounded to 0.01 m.
+   ``s = y / 500`` on the west and east sides (the corners, where ``s`` is 0 or 1, stay), which
+   bows every side slightly so that all 20 border points are corners of the convex hull and
+   the ring road is part of any triangulation.  Coordinates are rounded to 0.01 m.
 3. One-way streets.  Draw ``ns_dir = rng.integers(2)``, ``ring_start = rng.integers(20)`` and
    ``ring_dir = rng.integers(2)``.
 4. Streets.  The ring road joins consecutive border points in counter-clockwise order starting
@@ -122,7 +123,7 @@ FloatArray = npt.NDArray[np.float64]
 
 def _border_cycle() -> list[int]:
     """Grid indices of the border points, counter-clockwise from the south-west corner."""
-    south = [c for c in range(_COLS)]
+    south = list(range(_COLS))
     east = [r * _COLS + _COLS - 1 for r in range(1, _ROWS)]
     north = [(_ROWS - 1) * _COLS + c for c in range(_COLS - 2, -1, -1)]
     west = [r * _COLS for r in range(_ROWS - 2, 0, -1)]
@@ -157,7 +158,8 @@ def _layout(rng: np.random.Generator) -> tuple[FloatArray, list[int], int, int]:
     x = np.where(west_east & (c == 0), x - bow_y, x)
     x = np.where(west_east & (c == _COLS - 1), x + bow_y, x)
 
-    kept = [int(v) for v in g if v not in set(removed.tolist())]
+    gone = set(removed.tolist())
+    kept = [int(v) for v in g if int(v) not in gone]
     xy = np.round(np.stack([x, y], axis=1)[kept], 2)
     return xy, kept, ns_col, ew_row
 

@@ -1,0 +1,31 @@
+"""Vehicle request and response bodies."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["VehicleCreate", "VehicleCreated", "VehiclePublic"]
+
+
+class VehicleCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field("shuttle", min_length=1, max_length=200)
+
+
+class VehicleCreated(BaseModel):
+    id: str
+    name: str
+    token: str = Field(description="bearer token for this vehicle's writes; shown only once")
+
+
+class VehiclePublic(BaseModel):
+    id: str
+    name: str
+    state: Literal["free", "serving"]
+    node: str | None
+    x: float | None
+    y: float | None
+    state_time: float | None

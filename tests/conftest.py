@@ -1,0 +1,113 @@
+"""Shared fixtures: a fresh, migrated database per test, on SQLite and (when configured) PostgreSQL.
+
+PostgreSQL runs whenever ``HAILFLEET_TEST_POSTGRES_URL`` is set (``.ci/run`` sets it), e.g.
+``postgresql+psycopg://postgres@127.0.0.1:5432/test``.  Migrations are applied once per session
+to a template database; each test gets ``CREATE DATABASE ... TEMPLATE`` of it, which is fast
+and fully isolated.  On SQLite each test migrates a new file.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, text
+from sqlalchemy.engine import make_url
+
+from app import migrate
+from app.main import create_app
+from app.settings import Settings
+
+ADMIN = "test-admin-token"
+PG_ENV = "HAILFLEET_TEST_POSTGRES_URL"
+_TEMPLATE = f"hailfleet_template_{os.getpid()}"
+
+
+def _pg_admin_url() -> str | None:
+    return os.environ.get(PG_ENV) or None
+
+
+def _admin_exec(url: str, sql: str) -> None:
+    engine = create_engine(url, isolation_level="AUTOCOMMIT")
+    with engine.connect() as conn:
+        conn.execute(text(sql))
+    engine.dispose()
+
+
+@pytest.fixture(scope="session")
+def _pg_template() -> Iterator[str | None]:
+    base = _pg_admin_url()
+    if base is None:
+        yield None
+        return
+    _admin_exec(base, f'DROP DATABASE IF EXISTS "{_TEMPLATE}"')
+    _admin_exec(base, f'CREATE DATABASE "{_TEMPLATE}"')
+    migrate.upgrade(make_url(base).set(database=_TEMPLATE).render_as_string(hide_password=False))
+    yield base
+    _admin_exec(base, f'DROP DATABASE IF EXISTS "{_TEMPLATE}" WITH (FORCE)')
+
+
+def fresh_database(kind: str, tmp_path: Path, template: str | None) -> Iterator[str]:
+    """Yield the URL of a new, migrated database of `kind` ("sqlite" or "postgres")."""
+    if kind == "sqlite":
+        url = f"sqlite:///{tmp_path / 'hailfleet.db'}"
+        migrate.upgrade(url)
+        yield url
+        return
+    if template is None:
+        pytest.skip(f"{PG_ENV} is not set")
+    name = f"hailfleet_test_{uuid.uuid4().hex[:12]}"
+    _admin_exec(template, f'CREATE DATABASE "{name}" TEMPLATE "{_TEMPLATE}"')
+    try:
+        yield make_url(template).set(database=name).render_as_string(hide_password=False)
+    finally:
+        _admin_exec(template, f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def database_url(
+    request: pytest.FixtureRequest, tmp_path: Path, _pg_template: str | None
+) -> Iterator[str]:
+    """A fresh migrated database, once per backend."""
+    yield from fresh_database(request.param, tmp_path, _pg_template)
+
+
+@pytest.fixture
+def sqlite_url(tmp_path: Path) -> Iterator[str]:
+    """A fresh migrated SQLite database (for tests that need only one backend)."""
+    yield from fresh_database("sqlite", tmp_path, None)
+
+
+def make_settings(url: str, **overrides: object) -> Settings:
+    return Settings(database_url=url, admin_token=ADMIN, **overrides)  # type: ignore[arg-type]
+
+
+@pytest.fixture
+def settings(database_url: str) -> Settings:
+    return make_settings(database_url)
+
+
+@pytest.fixture
+def client(settings: Settings) -> Iterator[TestClient]:
+    """The app on a fresh database (migrations already applied), default network loaded."""
+    with TestClient(create_app(settings, migrate_on_start=False)) as c:
+        yield c
+
+
+@pytest.fixture
+def admin() -> dict[str, str]:
+    return {"Authorization": f"Bearer {ADMIN}"}
+
+
+def register(client: TestClient, name: str = "shuttle") -> tuple[str, dict[str, str]]:
+    """Register a vehicle; returns its id and authorization headers."""
+    r = client.post(
+        "/v1/vehicles", json={"name": name}, headers={"Authorization": f"Bearer {ADMIN}"}
+    )
+    assert r.status_code == 201, r.text
+    body = r.json()
+    return body["id"], {"Authorization": f"Bearer {body['token']}"}
