@@ -155,7 +155,7 @@ def test_event_times_far_ahead_of_the_clock_are_rejected(client: TestClient) -> 
 
 
 def test_oversized_batches_are_refused(client: TestClient) -> None:
-    nodes, links = _ids(client)
+    _nodes, links = _ids(client)
     vid, auth = register(client)
     item = {"link": links[0], "pedestrians": 1, "window_s": 1.0, "time": 1.0}
     body = {"seq": 1, "event_time": 1.0, "link_counts": [item] * 1001}
@@ -190,7 +190,7 @@ def test_tokens_guard_every_write(client: TestClient, admin: dict[str, str]) -> 
 
 
 def test_pickups_count_hails_and_free_slots_are_refilled(client: TestClient) -> None:
-    nodes, links = _ids(client)
+    nodes, _links = _ids(client)
     a, auth_a = register(client, "a")
     b, auth_b = register(client, "b")
     for vid, auth, node in ((a, auth_a, nodes[0]), (b, auth_b, nodes[5])):
