@@ -23,6 +23,7 @@ from app.observations.endpoints import router as observations_router
 from app.runtime import Runtime
 from app.scenarios import paper_campus_network_data
 from app.settings import Settings
+from app.streams.endpoints import router as streams_router
 from app.vehicles.endpoints import router as vehicles_router
 
 __all__ = ["create_app"]
@@ -53,6 +54,11 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
         if migrate_on_start:
             migrate.upgrade(settings.database_url)
         _load_default_network(runtime)
+        if "admin_token" not in settings.model_fields_set:
+            log.warning(
+                "HAILFLEET_ADMIN_TOKEN is not set; this process's admin token is %s",
+                settings.admin_token.get_secret_value(),
+            )
         yield
         engine.dispose()
         reader.dispose()
@@ -72,6 +78,7 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
     app.include_router(vehicles_router)
     app.include_router(observations_router)
     app.include_router(dispatch_router)
+    app.include_router(streams_router)
 
     @app.get("/healthz", tags=["operations"])
     def healthz() -> dict[str, str]:

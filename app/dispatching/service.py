@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from sqlalchemy import select, update
+from sqlalchemy import delete, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -125,7 +125,11 @@ class Dispatcher:
                     return plan, record, net, horizon
             if plan is None:
                 if self._claim(record.id, horizon):
-                    self._compute(record, net, horizon)
+                    try:
+                        self._compute(record, net, horizon)
+                    except BaseException:
+                        self._release(record.id, horizon)
+                        raise
                     continue
             elif time.monotonic() > deadline:
                 # The claimer died mid-computation: take over.
@@ -149,6 +153,17 @@ class Dispatcher:
         except IntegrityError:
             return False
         return True
+
+    def _release(self, network_id: int, horizon: int) -> None:
+        """Give up a claim whose computation failed, so that another attempt can be made."""
+        with self.runtime.session_factory.begin() as session:
+            session.execute(
+                delete(PlanRecord).where(
+                    PlanRecord.network_id == network_id,
+                    PlanRecord.horizon == horizon,
+                    PlanRecord.status == "computing",
+                )
+            )
 
     def _fleet(self, session: Session) -> tuple[list[Vehicle], dict[str, Assignment]]:
         vehicles = list(session.scalars(select(Vehicle).order_by(Vehicle.id)))

@@ -51,17 +51,19 @@ def _check_shape(
         if arr.shape != shape:
             raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
     elif ndim is not None and arr.ndim != ndim:
-        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
+        dims = {1: "one", 2: "two"}.get(ndim, str(ndim))
+        raise ValueError(f"{name} must be {dims}-dimensional, got shape {arr.shape}")
 
 
 def integer(value: object, name: str, *, low: int = 0, allow_numpy: bool = True) -> int:
     """An integer ``>= low`` (not a bool), as ``int``.
 
-    ``allow_numpy=False`` also rejects NumPy integer scalars.
+    ``allow_numpy=False`` accepts only Python ``int``, not NumPy integer scalars.
     """
     types = (int, np.integer) if allow_numpy else (int,)
     if isinstance(value, bool) or not isinstance(value, types):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
+        kind = "an integer" if allow_numpy else "a Python int"
+        raise ValueError(f"{name} must be {kind}, got {value!r}")
     if value < low:
         raise ValueError(f"{name} must be >= {low}, got {value}")
     return int(value)

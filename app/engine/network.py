@@ -949,7 +949,7 @@ def grid_network(
     if rows * cols < 2:
         raise ValueError(f"rows * cols must be >= 2, got {rows} * {cols}")
     spacing = positive_float(spacing, "spacing", allow_complex=True)
-    path_every = integer(path_every, "path_every")
+    integer(path_every, "path_every")
     if rng is not None and not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
 
