@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test lint typecheck pytest demo bench clean
+.PHONY: test lint typecheck pytest demo serve bench bench-ingest clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,8 +27,15 @@ test: lint typecheck pytest
 demo: $(STAMP)
 	$(BIN)/hailfleet demo
 
+serve: $(STAMP)
+	$(BIN)/hailfleet serve
+
 bench: $(STAMP)
 	$(BIN)/python bench/engine.py
+
+# Exits 1 when a target is missed (see the README's figures).
+bench-ingest: $(STAMP)
+	$(BIN)/python bench/ingest.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

@@ -145,9 +145,18 @@ def _db(args: argparse.Namespace) -> int:
     from app.db import create_db_engine, create_session_factory
     from app.observations.rebuild import rebuild
 
-    engine = create_db_engine(settings.database_url)
+    # The log and the statistics must be read in one snapshot, or batches committed by a
+    # running service between the reads show up as differences (and a repair would overwrite
+    # their updates).  SQLite: a check reads in one WAL snapshot without blocking writers, a
+    # repair holds the write lock.  PostgreSQL: REPEATABLE READ; a repair also locks the log
+    # against new batches (before its snapshot), so that concurrent ingests wait, not fail.
+    engine = create_db_engine(settings.database_url, writer=not args.check)
     factory = create_session_factory(engine)
     with factory.begin() as session:
+        if engine.dialect.name == "postgresql":
+            conn = session.connection(execution_options={"isolation_level": "REPEATABLE READ"})
+            if not args.check:
+                conn.exec_driver_sql("LOCK TABLE batches IN SHARE MODE")
         result = rebuild(session, settings.horizon_s, settings.route_links, fix=not args.check)
     engine.dispose()
     for line in result.differences:

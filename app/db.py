@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 __all__ = ["create_db_engine", "create_session_factory"]
@@ -20,7 +20,17 @@ def create_db_engine(url: str, *, writer: bool = True) -> Engine:
     """
     if not url.startswith("sqlite"):
         return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
-    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})
+    # A writer engine has one connection: at most one of its transactions can hold the
+    # database lock anyway (BEGIN IMMEDIATE), and waiting threads then queue on the pool, woken
+    # the moment it is returned, instead of polling the lock in SQLite's busy handler (which
+    # sleeps up to 100 ms between tries).  Other processes still wait in the busy handler.
+    # (In-memory databases keep SQLAlchemy's own single-connection pools.)
+    database = make_url(url).database or ":memory:"
+    in_memory = database == ":memory:" or "mode=memory" in url
+    pool = (
+        {"pool_size": 1, "max_overflow": 0, "pool_timeout": 30} if writer and not in_memory else {}
+    )
+    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, **pool)
 
     @event.listens_for(engine, "connect")
     def _pragmas(dbapi_connection: Any, _record: Any) -> None:

@@ -105,7 +105,8 @@ def _authenticate(
 ) -> Vehicle:
     if credentials is None:
         raise Unauthorized("the vehicle's bearer token is required")
-    vehicle = session.get(Vehicle, vehicle_id)
+    # No id holds a NUL character, and PostgreSQL refuses one in a query parameter.
+    vehicle = None if "\x00" in vehicle_id else session.get(Vehicle, vehicle_id)
     if vehicle is not None and token_matches(credentials.credentials, vehicle.token_hash):
         return vehicle
     owner = _token_owner(session, credentials.credentials)

@@ -12,6 +12,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 __all__ = [
     "Conflict",
@@ -120,16 +121,42 @@ async def _validation_handler(_request: Request, exc: Exception) -> JSONResponse
     assert isinstance(exc, RequestValidationError)
     errors = exc.errors()
     first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
-    loc = [str(p) for p in first.get("loc", ()) if p not in ("body", "query", "path")]
-    field = "body" if first.get("type") == "json_invalid" else ".".join(loc) or None
-    message = "; ".join(
-        f"{'.'.join(str(p) for p in e.get('loc', ()) if p != 'body') or 'body'}: {e.get('msg')}"
-        for e in errors[:5]
-    )
+    raw = [str(p) for p in first.get("loc", ())]
+    loc = [p for p in raw if p not in ("body", "query", "path")]
+    # A body that is not JSON, or not an object at all, is the body's fault.
+    if first.get("type") == "json_invalid":
+        field: str | None = "body"
+    else:
+        field = ".".join(loc) or (raw[0] if raw else None)
+    message = "; ".join(_describe(e) for e in errors[:5])
     return JSONResponse(_body(Invalid.code, message, field), status_code=422)
 
 
+def _describe(error: Any) -> str:
+    if error.get("type") == "json_invalid":
+        at = error.get("loc", ())[-1:]
+        detail = (error.get("ctx") or {}).get("error", "")
+        return f"body: malformed JSON at character {at[0] if at else 0}: {detail}".rstrip(": ")
+    where = ".".join(str(p) for p in error.get("loc", ()) if p != "body") or "body"
+    return f"{where}: {error.get('msg')}"
+
+
+_HTTP_CODES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed", 413: "too_large"}
+
+
+async def _http_handler(_request: Request, exc: Exception) -> JSONResponse:
+    """Errors the framework raises itself (unknown path or method, unparsable body)."""
+    assert isinstance(exc, StarletteHTTPException)
+    code = _HTTP_CODES.get(exc.status_code, "error")
+    # FastAPI's 400 is a body it cannot decode (e.g. JSON that is not UTF-8); 413 is its size.
+    field = "body" if exc.status_code in (400, 413) else None
+    return JSONResponse(
+        _body(code, str(exc.detail), field), status_code=exc.status_code, headers=exc.headers
+    )
+
+
 def install_error_handlers(app: FastAPI) -> None:
-    """Map domain errors and request validation errors to JSON responses."""
+    """Map domain errors, request validation errors and framework HTTP errors to JSON bodies."""
     app.add_exception_handler(DomainError, _domain_handler)
     app.add_exception_handler(RequestValidationError, _validation_handler)
+    app.add_exception_handler(StarletteHTTPException, _http_handler)

@@ -68,7 +68,9 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
         version="0.1.0",
         description=(
             "Learns where hailing customers appear from what shuttles' sensors see, and tells "
-            "each shuttle where to wait and where to drive."
+            "each shuttle where to wait and where to drive. Two WebSockets push changes: "
+            "`/v1/vehicles/{vehicle_id}/assignments` (a vehicle's orders) and `/v1/stream` "
+            "(posteriors and plan, for dashboards); see docs/integration.md."
         ),
         lifespan=lifespan,
     )

@@ -7,9 +7,12 @@ from pathlib import Path
 from alembic import command
 from alembic.config import Config
 
+import migrations
+
 __all__ = ["MIGRATIONS", "downgrade", "upgrade"]
 
-MIGRATIONS = Path(__file__).resolve().parent.parent / "migrations"
+# The migrations ship as a package of their own, so an installed (non-editable) copy finds them.
+MIGRATIONS = Path(migrations.__file__).resolve().parent
 
 
 def _config(url: str) -> Config:

@@ -4,13 +4,21 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import time
 from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Histogram
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-__all__ = ["JsonFormatter", "Metrics", "MetricsMiddleware", "configure_logging"]
+__all__ = [
+    "BodyLimitMiddleware",
+    "JsonFormatter",
+    "Metrics",
+    "MetricsMiddleware",
+    "RedactTokens",
+    "configure_logging",
+]
 
 
 class JsonFormatter(logging.Formatter):
@@ -31,9 +39,24 @@ class JsonFormatter(logging.Formatter):
         return json.dumps(entry)
 
 
+class RedactTokens(logging.Filter):
+    """Hides ``token=...`` query parameters (WebSocket URLs) from log messages."""
+
+    _pattern = re.compile(r"(token=)[^&\s\"']+")
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        if "token=" in message:
+            record.msg = self._pattern.sub(r"\1[redacted]", message)
+            record.args = None
+        return True
+
+
 def configure_logging(level: str) -> None:
+    """JSON lines on stderr for the service and uvicorn, with tokens redacted."""
     handler = logging.StreamHandler()
     handler.setFormatter(JsonFormatter())
+    handler.addFilter(RedactTokens())
     root = logging.getLogger()
     root.handlers[:] = [handler]
     root.setLevel(level)

@@ -13,9 +13,10 @@ import json
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-from sqlalchemy import delete, select, update
+from sqlalchemy import CursorResult, delete, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -122,7 +123,19 @@ class Dispatcher:
                     )
                 ).first()
                 if plan is not None and plan.status == "done":
-                    return plan, record, net, horizon
+                    grown = self._free_vehicles(session) > plan.n_vehicles
+                    if not grown:
+                        return plan, record, net, horizon
+            if plan is not None and plan.status == "done":
+                # Vehicles became available after the plan was made (e.g. the first ones to
+                # report): plan the horizon again for the larger fleet, once.
+                if self._reclaim(plan.id, plan.n_vehicles):
+                    try:
+                        self._compute(record, net, horizon)
+                    except BaseException:
+                        self._release(record.id, horizon)
+                        raise
+                continue
             if plan is None:
                 if self._claim(record.id, horizon):
                     try:
@@ -153,6 +166,27 @@ class Dispatcher:
         except IntegrityError:
             return False
         return True
+
+    def _free_vehicles(self, session: Session) -> int:
+        return len(
+            session.scalars(
+                select(Vehicle.id).where(Vehicle.node_index.is_not(None), Vehicle.state == "free")
+            ).all()
+        )
+
+    def _reclaim(self, plan_id: int, n_vehicles: int) -> bool:
+        """Claim a finished plan for recomputation, unless another worker already has."""
+        with self.runtime.session_factory.begin() as session:
+            result: CursorResult[Any] = session.execute(  # type: ignore[assignment]
+                update(PlanRecord)
+                .where(
+                    PlanRecord.id == plan_id,
+                    PlanRecord.status == "done",
+                    PlanRecord.n_vehicles == n_vehicles,
+                )
+                .values(status="computing")
+            )
+            return bool(result.rowcount)
 
     def _release(self, network_id: int, horizon: int) -> None:
         """Give up a claim whose computation failed, so that another attempt can be made."""
@@ -191,6 +225,7 @@ class Dispatcher:
                     objective=plan.objective,
                     expected=json.dumps(fc.mean.tolist()),
                     compute_ms=elapsed,
+                    n_vehicles=n_free,
                 )
             )
             self._assign(session, net, beliefs, plan.vehicles, horizon, fresh=True)

@@ -80,6 +80,7 @@ _TAIL_TOL: Final = 1e-18
 _RESOLVE: Final = 0.5
 _NEGLIGIBLE: Final = np.log(1e-30)
 _NODE_MIN_STEP_LEVEL: Final = 2
+_NODE_RESCALE: Final = 8  # counts between restarts of the node path's terms from log space
 _NODE_BLOCK: Final = 1 << 15  # nodes x grid points per block of the node path
 _CHUNK: Final = 1 << 21
 # The recurrence serves nodes with z up to this (beyond, its start needs too many steps), and is
@@ -87,6 +88,8 @@ _CHUNK: Final = 1 << 21
 # about _EPS_STEP.
 _RECURRENCE_MAX_Z: Final = 8.0
 _RECURRENCE_TOL: Final = 1e-11
+_RECURRENCE_MIN_EXTRA: Final = 16
+_START_ERROR: Final = 10.0
 _EPS_STEP: Final = 8.0 * float(np.finfo(np.float64).eps)  # elements x grid points per block
 
 
@@ -218,21 +221,32 @@ def _node_path(
         + b[:, None] * log_1ms
         - alpha[:, None] * log_1pzs
     )
-    scale = np.max(log_t, axis=1)
     log_ratio = np.log(zz) + log_s - log_1pzs
-    # Even and odd grid points in separate contiguous arrays: the even ones alone are the
-    # trapezoid sum of twice the step.
-    terms_e = np.exp(log_t[:, ::2] - scale[:, None])
-    terms_o = np.exp(log_t[:, 1::2] - scale[:, None])
-    ratio_e = np.exp(log_ratio[:, ::2])
-    ratio_o = np.exp(log_ratio[:, 1::2])
+    log_ratio_e = np.ascontiguousarray(log_ratio[:, ::2])
+    log_ratio_o = np.ascontiguousarray(log_ratio[:, 1::2])
+    ratio_e = np.exp(log_ratio_e)
+    ratio_o = np.exp(log_ratio_o)
+    log_t_e = np.ascontiguousarray(log_t[:, ::2])
+    log_t_o = np.ascontiguousarray(log_t[:, 1::2])
     even = np.empty((n, max_count + 1))
     total = np.empty((n, max_count + 1))
     tail = np.empty((n, max_count + 1))
     log_step = np.log((alpha[:, None] + np.arange(max_count)) / np.arange(1, max_count + 1))
+    log_coef = np.concatenate([np.zeros((n, 1)), np.cumsum(log_step, axis=1)], axis=1)
     log_scale = np.empty((n, max_count + 1))
+    terms_e = terms_o = scale = np.empty(0)
     for c in range(max_count + 1):
-        if c:
+        if c % _NODE_RESCALE == 0:
+            # Terms restarted from log space every few counts: the grid points that dominate
+            # large counts can be far below the others at small ones, beyond what one scale
+            # factor for the whole loop could represent.
+            le = log_t_e + c * log_ratio_e
+            lo = log_t_o + c * log_ratio_o
+            scale = np.maximum(np.max(le, axis=1), np.max(lo, axis=1))
+            terms_e = np.exp(le - scale[:, None])
+            terms_o = np.exp(lo - scale[:, None])
+            scale = scale + log_coef[:, c]
+        else:
             terms_e *= ratio_e
             terms_o *= ratio_o
             scale += log_step[:, c - 1]
@@ -241,13 +255,6 @@ def _node_path(
         total[:, c] = se + terms_o.sum(axis=1)
         tail[:, c] = terms_e[:, 0] + terms_e[:, -1]
         log_scale[:, c] = scale
-        low = total[:, c] < 1e-100
-        if np.any(low):
-            # Renormalise before the running product can underflow.
-            norm = np.where(low & (total[:, c] > 0), total[:, c], 1.0)
-            terms_e /= norm[:, None]
-            terms_o /= norm[:, None]
-            scale += np.log(norm)
     ok = _converged(total, even, tail)
     with np.errstate(divide="ignore"):
         out = log_scale + np.log(total)
@@ -400,16 +407,21 @@ def _recurrence_path(
     # Steps beyond max_count for the start ratio's error to be damped below _RECURRENCE_TOL**2
     # at the asymptotic rate w per step (the damping actually achieved is measured below).
     extra = int(np.ceil(np.max(2.0 * np.log(_RECURRENCE_TOL) / np.log(w))))
-    top = max_count + extra
+    top = max_count + max(extra, _RECURRENCE_MIN_EXTRA)
     ok = np.ones(n, dtype=bool)
     ratio = np.empty((n, max_count))
-    r_next = w.copy()
-    log_damp = np.zeros(n)
-    err = np.zeros(n)
-    err_sum = np.zeros((n, max_count + 1))
     zp1 = 1.0 + z
     c1 = (a + b) + (alpha + a + 1.0) * z
     c2 = 1.0 + 2.0 * z
+    # Start from the minimal root of the recurrence's local characteristic equation
+    # r^2 - A r + B = 0 at the top (the asymptotic ratio w is far off while k < alpha).
+    A_top = (c2 * top + c1) / (zp1 * (top + 2))
+    B_top = z * (top + alpha) * (top + a) / (zp1 * (top + 1) * (top + 2))
+    disc = A_top * A_top - 4.0 * B_top
+    r_next = np.where(disc > 0, 2.0 * B_top / (A_top + np.sqrt(np.maximum(disc, 0.0))), w)
+    log_damp = np.zeros(n)
+    err = np.zeros(n)
+    err_sum = np.zeros((n, max_count + 1))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for k in range(top - 1, -1, -1):
             A_k = (c2 * k + c1) / (zp1 * (k + 2))
@@ -421,7 +433,8 @@ def _recurrence_path(
             if k >= max_count:
                 log_damp += np.log(amp)
                 if k == max_count:
-                    err = np.exp(log_damp) + _EPS_STEP
+                    # The start ratio may be off by a factor of order one (bounded by 10 here).
+                    err = _START_ERROR * np.exp(log_damp) + _EPS_STEP
             else:
                 # Rounding in A_k - r_{k+1} is amplified by the cancellation A_k / (A_k - r_{k+1}).
                 err = _EPS_STEP * (1.0 + A_k / denom) + err * amp

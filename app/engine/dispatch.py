@@ -154,7 +154,10 @@ def forecast(network: Network, beliefs: Beliefs, *, horizon: float, min_count: i
     a, b = np.asarray(beliefs.node_a), np.asarray(beliefs.node_b)
     mean = a / (a + b) * alpha / beta * horizon
     # Start from a count range that covers the mean by a wide margin; double where short.
-    k = max(min_count, 8, int(np.ceil(np.max(mean) * 2 + 10 * np.sqrt(np.max(mean)))))
+    k = min(
+        _MAX_COUNT_CAP,
+        max(min_count, 8, int(np.ceil(np.max(mean) * 2 + 10 * np.sqrt(np.max(mean))))),
+    )
     cdf = arrival_cdf(alpha, beta, a, b, horizon, k)
     while k < _MAX_COUNT_CAP and np.any(cdf[:, -1] < _CDF_MASS):
         k = min(2 * k, _MAX_COUNT_CAP)

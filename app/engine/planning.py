@@ -252,7 +252,8 @@ def _allocate(c: FloatArray, budget: int, *, reduce: bool = True) -> tuple[IntAr
     if spread <= _COST_BOUND and np.all(m_rel == np.rint(m_rel)):
         q = np.rint(m_rel)
     else:
-        k = math.floor(math.log2(_COST_BOUND / spread))
+        # log2 of each side separately: the quotient overflows when spread is subnormal.
+        k = math.floor(math.log2(_COST_BOUND) - math.log2(spread))
         q = np.rint(m_rel * math.ldexp(1.0, max(min(k, 1000), -1000)))
     coef = q.astype(np.int64) * weight + m_v
 

@@ -147,6 +147,7 @@ class PlanRecord(Base):
     objective: Mapped[float] = mapped_column(Float, default=0.0)
     expected: Mapped[str] = mapped_column(Text, default="[]")
     compute_ms: Mapped[float] = mapped_column(Float, default=0.0)
+    n_vehicles: Mapped[int] = mapped_column(Integer, default=0)
 
 
 class Assignment(Base):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import AdminDep, ReaderDep, ReadSessionDep, RuntimeDep, SessionDep
-from app.errors import Unauthorized, responses
+from app.errors import TooLarge, Unauthorized, responses
 from app.network import service
 from app.network.schemas import NetworkCreate, NetworkPublic
 
@@ -19,7 +19,7 @@ def read_network(session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDe
     return service.public(record)
 
 
-@router.put("", response_model=NetworkPublic, responses=responses(Unauthorized))
+@router.put("", response_model=NetworkPublic, responses=responses(Unauthorized, TooLarge))
 def load_network(
     body: NetworkCreate, session: SessionDep, runtime: RuntimeDep, _admin: AdminDep
 ) -> NetworkPublic:

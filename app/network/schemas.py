@@ -9,6 +9,8 @@ from pydantic import BaseModel, ConfigDict, Field
 __all__ = ["LinkIn", "NetworkCreate", "NetworkPublic", "NodeIn"]
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+# PostgreSQL text cannot hold NUL characters: the name is stored as given.
+_NO_NUL = r"^[^\x00]*$"
 
 
 class NodeIn(BaseModel):
@@ -34,7 +36,7 @@ class NetworkCreate(BaseModel):
 
     model_config = _STRICT
 
-    name: str = Field("network", min_length=1, max_length=200)
+    name: str = Field("network", min_length=1, max_length=200, pattern=_NO_NUL)
     nodes: list[NodeIn] = Field(min_length=2, max_length=20_000)
     links: list[LinkIn] = Field(min_length=2, max_length=100_000)
 

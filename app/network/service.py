@@ -10,9 +10,10 @@ from sqlalchemy.orm import Session
 
 from app.engine import Network
 from app.errors import Invalid
-from app.models import Assignment, LinkStat, NetworkRecord, NodeStat
+from app.models import Assignment, LinkStat, NetworkRecord, NodeStat, Vehicle
 from app.network.schemas import NetworkCreate, NetworkPublic
 from app.runtime import Runtime
+from app.vehicles.service import bump_fleet
 
 __all__ = ["load_network", "public"]
 
@@ -23,7 +24,8 @@ def load_network(
     """Validate a network with the engine and make it the current one.
 
     Posteriors are kept per network: a new network starts from the prior, and every vehicle's
-    order is cleared until the next plan.
+    order is cleared until the next plan.  Vehicle positions are node indices of the old network,
+    so every vehicle is unplaced until it reports its node on the new one.
     """
     data = body.model_dump(exclude_none=True) if isinstance(body, NetworkCreate) else body
     name = str(data.get("name", "network"))
@@ -50,6 +52,8 @@ def load_network(
         for i in range(net.n_nodes)
     )
     session.execute(delete(Assignment))
+    session.execute(update(Vehicle).values(node_index=None))
+    bump_fleet(session)
     session.flush()
     return record
 

@@ -45,8 +45,15 @@ def rebuild(session: Session, horizon_s: float, route_links: int, *, fix: bool) 
             non.update(d.node_non_customers)
             hails.update(d.hails)
             out.batches += 1
+        seen_links: set[int] = set()
         for row in session.scalars(select(LinkStat).where(LinkStat.network_id == record.id)):
             i = row.link_index
+            if not 0 <= i < net.n_links:
+                out.differences.append(f"network {record.id}: stored link index {i} is unknown")
+                if fix:
+                    session.delete(row)
+                continue
+            seen_links.add(i)
             if (row.pedestrians, row.window_us) != (ped[i], win[i]):
                 out.differences.append(
                     f"network {record.id} link {net.link_ids[i]}: stored "
@@ -54,8 +61,26 @@ def rebuild(session: Session, horizon_s: float, route_links: int, *, fix: bool) 
                 )
                 if fix:
                     row.pedestrians, row.window_us = ped[i], win[i]
+        # A missing row is a difference too: ingest's ``x = x + d`` would skip it silently.
+        for i in sorted(set(range(net.n_links)) - seen_links):
+            out.differences.append(
+                f"network {record.id} link {net.link_ids[i]}: missing, log ({ped[i]}, {win[i]} us)"
+            )
+            if fix:
+                session.add(
+                    LinkStat(
+                        network_id=record.id, link_index=i, pedestrians=ped[i], window_us=win[i]
+                    )
+                )
+        seen_nodes: set[int] = set()
         for node in session.scalars(select(NodeStat).where(NodeStat.network_id == record.id)):
             i = node.node_index
+            if not 0 <= i < net.n_nodes:
+                out.differences.append(f"network {record.id}: stored node index {i} is unknown")
+                if fix:
+                    session.delete(node)
+                continue
+            seen_nodes.add(i)
             if (node.customers, node.non_customers) != (cus[i], non[i]):
                 out.differences.append(
                     f"network {record.id} node {net.node_ids[i]}: stored "
@@ -63,6 +88,16 @@ def rebuild(session: Session, horizon_s: float, route_links: int, *, fix: bool) 
                 )
                 if fix:
                     node.customers, node.non_customers = cus[i], non[i]
+        for i in sorted(set(range(net.n_nodes)) - seen_nodes):
+            out.differences.append(
+                f"network {record.id} node {net.node_ids[i]}: missing, log ({cus[i]}, {non[i]})"
+            )
+            if fix:
+                session.add(
+                    NodeStat(
+                        network_id=record.id, node_index=i, customers=cus[i], non_customers=non[i]
+                    )
+                )
         stored = {
             (h.node_index, h.horizon): h.served
             for h in session.scalars(select(HailCount).where(HailCount.network_id == record.id))

@@ -5,14 +5,19 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import AdminDep, ReaderDep, ReadSessionDep, RuntimeDep, SessionDep
-from app.errors import Unauthorized, responses
+from app.errors import TooLarge, Unauthorized, responses
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleCreated, VehiclePublic
 
 router = APIRouter(prefix="/v1/vehicles", tags=["vehicles"])
 
 
-@router.post("", status_code=201, response_model=VehicleCreated, responses=responses(Unauthorized))
+@router.post(
+    "",
+    status_code=201,
+    response_model=VehicleCreated,
+    responses=responses(Unauthorized, TooLarge),
+)
 def register_vehicle(body: VehicleCreate, session: SessionDep, _admin: AdminDep) -> VehicleCreated:
     """Register a shuttle (admin); returns its id and bearer token."""
     return service.register(session, body.name)

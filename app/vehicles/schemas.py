@@ -8,11 +8,14 @@ from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = ["VehicleCreate", "VehicleCreated", "VehiclePublic"]
 
+# PostgreSQL text cannot hold NUL characters: names stored as given must not contain one.
+_NO_NUL = r"^[^\x00]*$"
+
 
 class VehicleCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    name: str = Field("shuttle", min_length=1, max_length=200)
+    name: str = Field("shuttle", min_length=1, max_length=200, pattern=_NO_NUL)
 
 
 class VehicleCreated(BaseModel):

@@ -141,6 +141,7 @@ def upgrade() -> None:
         sa.Column("objective", sa.Float(), nullable=False),
         sa.Column("expected", sa.Text(), nullable=False),
         sa.Column("compute_ms", sa.Float(), nullable=False),
+        sa.Column("n_vehicles", sa.Integer(), nullable=False),
         sa.ForeignKeyConstraint(
             ["network_id"],
             ["networks.id"],

@@ -213,3 +213,20 @@ def test_invalid_arguments_name_the_argument(kwargs: dict[str, object], name: st
         arrival_pmf(**args)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match=name):
         arrival_cdf(**args)  # type: ignore[arg-type]
+
+
+def test_mass_is_kept_at_counts_in_the_thousands() -> None:
+    """A uniform customer fraction spreads ~1000 expected customers over 0..2300.
+
+    The grid points that dominate the large counts start far below the others at count 0;
+    both paths must keep them (a regression: the quadrature path once lost half the mass).
+    """
+    args = (7066.7, 1060.0, 1.0, 1.0, 300.0)
+    cdf = arrival_cdf(*args, max_count=2400)
+    assert cdf[-1] == pytest.approx(1.0, abs=1e-9)
+    z = np.array([args[4] / args[1]])
+    one = (np.array([args[0]]), np.array([args[2]]), np.array([args[3]]))
+    quad = np.exp(_arrivals._quadrature_logpmf(one[0], one[1], one[2], z, 2400)[0])
+    assert float(quad.sum()) == pytest.approx(1.0, abs=1e-9)
+    for c in (0, 1000, 2000):
+        assert quad[c] == pytest.approx(mp_reference.integral(*args, c), rel=1e-9)

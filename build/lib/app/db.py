@@ -1,0 +1,54 @@
+"""Database engine and session factory, built from the settings at start-up."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event, make_url
+from sqlalchemy.orm import Session, sessionmaker
+
+__all__ = ["create_db_engine", "create_session_factory"]
+
+
+def create_db_engine(url: str, *, writer: bool = True) -> Engine:
+    """An engine for `url`; SQLite gets WAL mode and a busy timeout.
+
+    On SQLite a `writer` engine starts every transaction with ``BEGIN IMMEDIATE``, so that
+    concurrent writers queue on the database lock (up to the busy timeout) instead of failing
+    when a transaction that read first upgrades to a write.  Read-only work uses an engine
+    with ``writer=False``: in WAL mode its transactions neither wait for nor block writers.
+    """
+    if not url.startswith("sqlite"):
+        return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+    # A writer engine has one connection: at most one of its transactions can hold the
+    # database lock anyway (BEGIN IMMEDIATE), and waiting threads then queue on the pool, woken
+    # the moment it is returned, instead of polling the lock in SQLite's busy handler (which
+    # sleeps up to 100 ms between tries).  Other processes still wait in the busy handler.
+    # (In-memory databases keep SQLAlchemy's own single-connection pools.)
+    database = make_url(url).database or ":memory:"
+    in_memory = database == ":memory:" or "mode=memory" in url
+    pool = (
+        {"pool_size": 1, "max_overflow": 0, "pool_timeout": 30} if writer and not in_memory else {}
+    )
+    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, **pool)
+
+    @event.listens_for(engine, "connect")
+    def _pragmas(dbapi_connection: Any, _record: Any) -> None:
+        dbapi_connection.isolation_level = None  # let the begin hook below issue BEGIN
+        cursor = dbapi_connection.cursor()
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.execute("PRAGMA foreign_keys=ON")
+        cursor.execute("PRAGMA busy_timeout=30000")
+        cursor.close()
+
+    @event.listens_for(engine, "begin")
+    def _begin(conn: Any) -> None:
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if writer else "BEGIN")
+
+    return engine
+
+
+def create_session_factory(engine: Engine) -> sessionmaker[Session]:
+    """Sessions that keep loaded objects usable after commit."""
+    return sessionmaker(engine, expire_on_commit=False)

@@ -1,0 +1,143 @@
+"""Request dependencies: the runtime, one transaction per request, and authentication."""
+
+from __future__ import annotations
+
+import hmac
+from collections.abc import Iterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.errors import Forbidden, NotFound, Unauthorized
+from app.models import Vehicle
+from app.runtime import Runtime
+from app.security import hash_token, token_matches
+
+__all__ = [
+    "AdminDep",
+    "ReadSessionDep",
+    "ReaderDep",
+    "RuntimeDep",
+    "SessionDep",
+    "VehicleDep",
+    "VehicleReadDep",
+]
+
+_bearer = HTTPBearer(auto_error=False)
+
+
+def get_runtime(request: Request) -> Runtime:
+    runtime: Runtime = request.app.state.runtime
+    return runtime
+
+
+RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+
+
+def get_session(runtime: RuntimeDep) -> Iterator[Session]:
+    """The request's one transaction: committed when the operation returns, else rolled back.
+
+    Its scope is the path operation function, so the commit happens before the response is
+    sent: an acknowledged write is a committed write.
+    """
+    with runtime.session_factory() as session:
+        try:
+            yield session
+            session.commit()
+        except BaseException:
+            session.rollback()
+            raise
+
+
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+
+
+def get_read_session(runtime: RuntimeDep) -> Iterator[Session]:
+    """A read-only transaction for reads (never committed)."""
+    with runtime.read_factory() as session:
+        yield session
+
+
+ReadSessionDep = Annotated[Session, Depends(get_read_session, scope="function")]
+CredentialsDep = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+
+
+def _is_admin(runtime: Runtime, credentials: HTTPAuthorizationCredentials | None) -> bool:
+    if credentials is None:
+        return False
+    return hmac.compare_digest(
+        credentials.credentials.encode(), runtime.settings.admin_token.get_secret_value().encode()
+    )
+
+
+def require_admin(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
+    if credentials is None:
+        raise Unauthorized("an admin bearer token is required")
+    if not _is_admin(runtime, credentials):
+        raise Unauthorized("wrong admin token")
+
+
+AdminDep = Annotated[None, Depends(require_admin)]
+
+
+def require_vehicle(
+    vehicle_id: str, session: SessionDep, runtime: RuntimeDep, credentials: CredentialsDep
+) -> Vehicle:
+    """The vehicle of the path, authenticated by its own token, in the write transaction."""
+    return _authenticate(vehicle_id, session, runtime, credentials)
+
+
+def require_vehicle_read(
+    vehicle_id: str, session: ReadSessionDep, runtime: RuntimeDep, credentials: CredentialsDep
+) -> Vehicle:
+    """The vehicle of the path, authenticated by its own token, for reads."""
+    return _authenticate(vehicle_id, session, runtime, credentials)
+
+
+def _authenticate(
+    vehicle_id: str,
+    session: Session,
+    runtime: Runtime,
+    credentials: HTTPAuthorizationCredentials | None,
+) -> Vehicle:
+    if credentials is None:
+        raise Unauthorized("the vehicle's bearer token is required")
+    # No id holds a NUL character, and PostgreSQL refuses one in a query parameter.
+    vehicle = None if "\x00" in vehicle_id else session.get(Vehicle, vehicle_id)
+    if vehicle is not None and token_matches(credentials.credentials, vehicle.token_hash):
+        return vehicle
+    owner = _token_owner(session, credentials.credentials)
+    if owner is not None:
+        raise Forbidden(f"this token belongs to another vehicle, not {vehicle_id!r}")
+    if vehicle is None and _is_admin(runtime, credentials):
+        raise NotFound(f"no vehicle {vehicle_id!r}", field="vehicle_id")
+    raise Unauthorized("wrong vehicle token")
+
+
+def _token_owner(session: Session, token: str) -> Vehicle | None:
+    return session.scalars(select(Vehicle).where(Vehicle.token_hash == hash_token(token))).first()
+
+
+VehicleDep = Annotated[Vehicle, Depends(require_vehicle)]
+VehicleReadDep = Annotated[Vehicle, Depends(require_vehicle_read)]
+
+
+def require_reader(
+    runtime: RuntimeDep, session: ReadSessionDep, credentials: CredentialsDep
+) -> None:
+    """Reads are open unless ``open_reads`` is off; then any admin or vehicle token will do."""
+    if runtime.settings.open_reads:
+        return
+    if credentials is None:
+        raise Unauthorized("a bearer token is required to read")
+    if (
+        not _is_admin(runtime, credentials)
+        and _token_owner(session, credentials.credentials) is None
+    ):
+        raise Unauthorized("wrong token")
+
+
+ReaderDep = Annotated[None, Depends(require_reader)]

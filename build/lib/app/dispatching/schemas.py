@@ -1,0 +1,79 @@
+"""Assignment, plan and posterior read bodies."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+__all__ = [
+    "AssignmentPublic",
+    "CounterPublic",
+    "ForecastPublic",
+    "LinkPosteriorPublic",
+    "NodePosteriorPublic",
+    "PlanPublic",
+]
+
+
+class AssignmentPublic(BaseModel):
+    """What a vehicle should do now."""
+
+    vehicle_id: str
+    horizon: int = Field(description="index of the planning horizon (event time // horizon)")
+    horizon_start: float
+    horizon_end: float
+    kind: Literal["wait", "route", "serve", "idle"] = Field(
+        description="wait at `node`; drive `route`; carrying a customer; or no position yet"
+    )
+    node: str | None = None
+    route: list[str] = Field(default_factory=list, description="link ids, in order")
+    version: int
+
+
+class PlanPublic(BaseModel):
+    horizon: int
+    horizon_start: float
+    horizon_end: float
+    planner: str
+    eta: float | None
+    vehicles: dict[str, int] = Field(description="vehicles to keep waiting, by node id")
+    objective: float
+    compute_ms: float
+
+
+class LinkPosteriorPublic(BaseModel):
+    link: str
+    alpha: float
+    beta: float = Field(description="seconds")
+    mean: float = Field(description="pedestrians per second")
+    variance: float
+    pedestrians: int
+    observed_s: float
+
+
+class NodePosteriorPublic(BaseModel):
+    node: str
+    alpha: float
+    beta: float
+    rate_mean: float = Field(description="pedestrians per second (Welch-Satterthwaite)")
+    rate_variance: float
+    a: float
+    b: float
+    fraction_mean: float
+    expected_customers: float = Field(description="over one horizon")
+    customers: int
+    non_customers: int
+
+
+class ForecastPublic(BaseModel):
+    node: str
+    horizon_s: float
+    pmf: list[float]
+    cdf: list[float]
+
+
+class CounterPublic(BaseModel):
+    node: str
+    horizon: int
+    served: int

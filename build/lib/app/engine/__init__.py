@@ -1,0 +1,73 @@
+"""The dispatch engine: the paper's demand model and planners, pure and vectorised.
+
+No web framework, database, files, wall clock or global random state: randomness comes in as a
+``numpy.random.Generator``.  Units are metres and seconds.
+"""
+
+from app.engine._arrivals import arrival_cdf, arrival_pmf
+from app.engine.assignment import Assignment, VehicleKind, assign_vehicles
+from app.engine.dispatch import (
+    PLANNERS,
+    Forecast,
+    Plan,
+    Planner,
+    StepResult,
+    forecast,
+    plan_allocation,
+    plan_step,
+)
+from app.engine.exploration import plan_exploration, route_gains, variance_reduction
+from app.engine.network import Network, Speeds, grid_network, random_city_network
+from app.engine.planning import (
+    allocate,
+    allocation_cost,
+    chance_cost_matrix,
+    expected_value_cost,
+    oracle_cost,
+    sensing_plan,
+)
+from app.engine.posterior import (
+    Beliefs,
+    Prior,
+    beta_mean_var,
+    gamma_mean_var,
+    node_rates,
+    update_fractions,
+    update_link_rates,
+)
+
+__all__ = [
+    "PLANNERS",
+    "Assignment",
+    "Beliefs",
+    "Forecast",
+    "Network",
+    "Plan",
+    "Planner",
+    "Prior",
+    "Speeds",
+    "StepResult",
+    "VehicleKind",
+    "allocate",
+    "allocation_cost",
+    "arrival_cdf",
+    "arrival_pmf",
+    "assign_vehicles",
+    "beta_mean_var",
+    "chance_cost_matrix",
+    "expected_value_cost",
+    "forecast",
+    "gamma_mean_var",
+    "grid_network",
+    "node_rates",
+    "oracle_cost",
+    "plan_allocation",
+    "plan_exploration",
+    "plan_step",
+    "random_city_network",
+    "route_gains",
+    "sensing_plan",
+    "update_fractions",
+    "update_link_rates",
+    "variance_reduction",
+]

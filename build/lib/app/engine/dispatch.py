@@ -1,0 +1,313 @@
+"""One planning step of the paper's online approach, end to end.
+
+At the start of each planning horizon: node posteriors from the link and fraction beliefs
+(Welch-Satterthwaite), the predictive distribution of customer arrivals over the horizon, the
+chosen ride-hailing planner's vehicles-per-node plan, and the vehicle assignment (waiting slots
+filled greedily by travel time, exploration routes for the rest).  Within a horizon the plan is
+kept and only :func:`~app.engine.assignment.assign_vehicles` is called again as vehicles leave
+to serve customers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal, get_args
+
+import numpy as np
+import numpy.typing as npt
+
+from app.engine._arrivals import arrival_cdf
+from app.engine._validation import integer, real_array
+from app.engine.assignment import Assignment, assign_vehicles
+from app.engine.network import Network
+from app.engine.planning import allocate, chance_cost_matrix, expected_value_cost, sensing_plan
+from app.engine.posterior import Beliefs
+
+__all__ = [
+    "PLANNERS",
+    "Forecast",
+    "Plan",
+    "Planner",
+    "StepResult",
+    "forecast",
+    "plan_allocation",
+    "plan_step",
+]
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+Planner = Literal["chance_constrained", "expected_value", "sensing", "oracle"]
+PLANNERS: tuple[Planner, ...] = get_args(Planner)
+
+# The forecast's count range grows (doubling) until every node's CDF reaches this mass.
+_CDF_MASS = 1.0 - 1e-9
+_MAX_COUNT_CAP = 1 << 14
+
+
+@dataclass(frozen=True, eq=False)
+class Forecast:
+    """Predicted customer arrivals at every node over one horizon.
+
+    Attributes
+    ----------
+    alpha, beta : ndarray, shape (N,)
+        Node pedestrian-rate Gamma posterior (shape, rate in seconds), the Welch-Satterthwaite
+        moment match of the node's outgoing links.
+    a, b : ndarray, shape (N,)
+        Node customer-fraction Beta posterior.
+    horizon : float
+        Horizon length in seconds.
+    mean : ndarray, shape (N,)
+        Expected customers over the horizon, ``a/(a+b) * alpha/beta * horizon``.
+    cdf : ndarray, shape (N, K+1)
+        ``P(c_n <= k)`` for ``k = 0..K``; ``K`` is large enough that every row reaches
+        ``1 - 1e-9`` (or ``2**14``).
+    """
+
+    alpha: FloatArray
+    beta: FloatArray
+    a: FloatArray
+    b: FloatArray
+    horizon: float
+    mean: FloatArray
+    cdf: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """Vehicles per node for one horizon and the cost matrix it minimised.
+
+    Attributes
+    ----------
+    planner : str
+        ``"chance_constrained"``, ``"expected_value"``, ``"sensing"`` or ``"oracle"``.
+    eta : float or None
+        Risk threshold of the chance-constrained planner.
+    vehicles : ndarray of int, shape (N,)
+        Vehicles to keep waiting at each node.
+    cost : ndarray, shape (N, V+1)
+        ``cost[n, v]``: the planner's cost of ``v`` vehicles at node ``n`` (zeros for sensing).
+    objective : float
+        ``sum_n cost[n, vehicles[n]]``.
+    """
+
+    planner: Planner
+    eta: float | None
+    vehicles: IntArray
+    cost: FloatArray
+    objective: float
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """Everything one planning step decided: forecast, plan and per-vehicle assignment."""
+
+    forecast: Forecast
+    plan: Plan
+    assignment: Assignment
+
+
+def forecast(network: Network, beliefs: Beliefs, *, horizon: float, min_count: int = 0) -> Forecast:
+    """Predict customer arrivals at every node over a horizon.
+
+    Parameters
+    ----------
+    network : Network
+        The network the beliefs belong to.
+    beliefs : Beliefs
+        Link-rate and customer-fraction posteriors.
+    horizon : float
+        Horizon length in seconds, ``> 0``.
+    min_count : int, default 0
+        Smallest ``K`` of the returned CDF (the chance-constrained cost matrix needs at least
+        the fleet size).
+
+    Returns
+    -------
+    Forecast
+
+    Raises
+    ------
+    ValueError
+        If `horizon` is not positive and finite, `min_count` is negative, or the beliefs do not
+        match the network's link and node counts.
+
+    Examples
+    --------
+    >>> from app.engine.network import grid_network
+    >>> from app.engine.posterior import Beliefs
+    >>> net = grid_network(2, 2)
+    >>> f = forecast(net, Beliefs.initial(net.n_links, net.n_nodes), horizon=300.0)
+    >>> f.cdf.shape[0], bool(np.all(f.cdf[:, -1] >= 1 - 1e-9))
+    (4, True)
+    """
+    if not (isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0):
+        raise ValueError(f"horizon must be a positive finite number of seconds, got {horizon!r}")
+    integer(min_count, "min_count", allow_numpy=False)
+    if beliefs.n_links != network.n_links or beliefs.n_nodes != network.n_nodes:
+        raise ValueError(
+            f"beliefs has {beliefs.n_links} links and {beliefs.n_nodes} nodes, the network "
+            f"{network.n_links} and {network.n_nodes}"
+        )
+    alpha, beta = beliefs.node_rates(network.link_origin)
+    a, b = np.asarray(beliefs.node_a), np.asarray(beliefs.node_b)
+    mean = a / (a + b) * alpha / beta * horizon
+    # Start from a count range that covers the mean by a wide margin; double where short.
+    k = max(min_count, 8, int(np.ceil(np.max(mean) * 2 + 10 * np.sqrt(np.max(mean)))))
+    cdf = arrival_cdf(alpha, beta, a, b, horizon, k)
+    while k < _MAX_COUNT_CAP and np.any(cdf[:, -1] < _CDF_MASS):
+        k = min(2 * k, _MAX_COUNT_CAP)
+        short = cdf[:, -1] < _CDF_MASS
+        wider = np.empty((cdf.shape[0], k + 1))
+        wider[~short] = np.concatenate(
+            [cdf[~short], np.repeat(cdf[~short, -1:], k + 1 - cdf.shape[1], axis=1)], axis=1
+        )
+        wider[short] = arrival_cdf(alpha[short], beta[short], a[short], b[short], horizon, k)
+        cdf = wider
+    return Forecast(alpha=alpha, beta=beta, a=a, b=b, horizon=float(horizon), mean=mean, cdf=cdf)
+
+
+def plan_allocation(
+    fc: Forecast,
+    *,
+    planner: Planner,
+    n_vehicles: int,
+    eta: float = 0.9,
+    true_counts: npt.ArrayLike | None = None,
+) -> Plan:
+    """Decide how many vehicles wait at each node for one horizon.
+
+    Parameters
+    ----------
+    fc : Forecast
+        The horizon's forecast.
+    planner : {"chance_constrained", "expected_value", "sensing", "oracle"}
+        Chance-constrained (paper eq. cc4_objective with the node costs of eq. cc3_objective
+        at risk threshold `eta`), expected value (eq. ev_objective_revised), sensing (no
+        vehicle waits) or oracle (expected value with `true_counts` in place of the mean).
+    n_vehicles : int
+        Vehicles available to wait, ``>= 0``.
+    eta : float, default 0.9
+        Risk threshold of the chance-constrained planner, in (0, 1).
+    true_counts : array_like of int, shape (N,), optional
+        The horizon's actual customer arrivals; required by, and only used by, the oracle.
+
+    Returns
+    -------
+    Plan
+
+    Raises
+    ------
+    ValueError
+        If `planner` is unknown, `n_vehicles` is negative, `eta` is outside (0, 1), or
+        `true_counts` is missing for the oracle or has the wrong shape.
+
+    Examples
+    --------
+    >>> from app.engine.network import grid_network
+    >>> from app.engine.posterior import Beliefs
+    >>> net = grid_network(2, 2)
+    >>> f = forecast(net, Beliefs.initial(net.n_links, net.n_nodes), horizon=300.0)
+    >>> plan_allocation(f, planner="sensing", n_vehicles=3).vehicles.tolist()
+    [0, 0, 0, 0]
+    """
+    if planner not in PLANNERS:
+        raise ValueError(f"planner must be one of {PLANNERS}, got {planner!r}")
+    integer(n_vehicles, "n_vehicles", allow_numpy=False)
+    n_nodes = fc.mean.shape[0]
+    if planner == "sensing":
+        vehicles = np.asarray(sensing_plan(n_nodes), dtype=np.int64)
+        cost = np.zeros((n_nodes, n_vehicles + 1))
+        return Plan(planner, None, vehicles, cost, 0.0)
+    if planner == "chance_constrained":
+        if not (0.0 < eta < 1.0):
+            raise ValueError(f"eta must be in (0, 1), got {eta!r}")
+        cdf = fc.cdf
+        if cdf.shape[1] < n_vehicles + 1:
+            cdf = np.concatenate(
+                [cdf, np.repeat(cdf[:, -1:], n_vehicles + 1 - cdf.shape[1], axis=1)], axis=1
+            )
+        cost = np.asarray(chance_cost_matrix(cdf, eta), dtype=np.float64)[:, : n_vehicles + 1]
+    elif planner == "expected_value":
+        cost = np.asarray(expected_value_cost(fc.mean, n_vehicles), dtype=np.float64)
+    else:
+        if true_counts is None:
+            raise ValueError("true_counts is required by the oracle planner")
+        counts = real_array(
+            true_counts, "true_counts", shape=(n_nodes,), coerce=True, nonnegative=True
+        )
+        cost = np.asarray(expected_value_cost(counts, n_vehicles), dtype=np.float64)
+    vehicles = np.asarray(allocate(cost, n_vehicles), dtype=np.int64)
+    objective = float(cost[np.arange(n_nodes), vehicles].sum())
+    return Plan(
+        planner, eta if planner == "chance_constrained" else None, vehicles, cost, objective
+    )
+
+
+def plan_step(
+    network: Network,
+    beliefs: Beliefs,
+    vehicle_node: npt.ArrayLike,
+    vehicle_free: npt.ArrayLike,
+    vehicle_slot: npt.ArrayLike,
+    *,
+    planner: Planner = "chance_constrained",
+    eta: float = 0.9,
+    horizon: float = 300.0,
+    true_counts: npt.ArrayLike | None = None,
+) -> StepResult:
+    """Plan one horizon: posteriors, forecast, allocation, assignment and exploration.
+
+    Parameters
+    ----------
+    network : Network
+        The network.
+    beliefs : Beliefs
+        Current link-rate and customer-fraction posteriors.
+    vehicle_node, vehicle_free, vehicle_slot : array_like, shape (V,)
+        Fleet state as :func:`~app.engine.assignment.assign_vehicles` takes it: the node each
+        vehicle is at (or reaches next), whether it is free, and the slot it holds (or -1).
+    planner : str, default "chance_constrained"
+        See :func:`plan_allocation`.
+    eta : float, default 0.9
+        Chance-constrained risk threshold.
+    horizon : float, default 300.0
+        Horizon length in seconds.
+    true_counts : array_like, optional
+        Actual arrivals over the horizon, for the oracle planner only.
+
+    Returns
+    -------
+    StepResult
+
+    Raises
+    ------
+    ValueError
+        As :func:`forecast`, :func:`plan_allocation` and
+        :func:`~app.engine.assignment.assign_vehicles` do.
+
+    Examples
+    --------
+    >>> from app.engine.network import grid_network
+    >>> from app.engine.posterior import Beliefs
+    >>> net = grid_network(3, 3)
+    >>> bel = Beliefs.initial(net.n_links, net.n_nodes)
+    >>> step = plan_step(net, bel, [0, 4, 8], [True, True, True], [-1, -1, -1])
+    >>> len(step.assignment.kind)
+    3
+    """
+    free = np.asarray(vehicle_free, dtype=bool).reshape(-1)
+    n_free = int(free.sum())
+    fc = forecast(network, beliefs, horizon=horizon, min_count=n_free)
+    plan = plan_allocation(fc, planner=planner, n_vehicles=n_free, eta=eta, true_counts=true_counts)
+    assignment = assign_vehicles(
+        network,
+        plan.vehicles,
+        vehicle_node,
+        free,
+        vehicle_slot,
+        beliefs.link_alpha,
+        beliefs.link_beta,
+    )
+    return StepResult(forecast=fc, plan=plan, assignment=assignment)

@@ -1,0 +1,162 @@
+"""Domain errors and the one handler that maps them to HTTP responses.
+
+Services raise these; they carry no HTTP.  :func:`install_error_handlers` maps each class to its
+status code, and :func:`responses` lists them for an operation's OpenAPI entry.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+__all__ = [
+    "Conflict",
+    "DomainError",
+    "ErrorBody",
+    "Forbidden",
+    "Invalid",
+    "NotFound",
+    "TooLarge",
+    "Unauthorized",
+    "install_error_handlers",
+    "responses",
+]
+
+
+class ErrorBody(BaseModel):
+    """What every error response carries."""
+
+    error: str
+    message: str
+    field: str | None = None
+
+
+class DomainError(Exception):
+    """Base of every error a service may raise."""
+
+    code: ClassVar[str] = "error"
+    description: ClassVar[str] = "Error"
+
+    def __init__(self, message: str, *, field: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.field = field
+
+
+class Invalid(DomainError):
+    code = "invalid"
+    description = "The input is invalid; `field` names the offending field"
+
+
+class NotFound(DomainError):
+    code = "not_found"
+    description = "No such resource"
+
+
+class Conflict(DomainError):
+    code = "conflict"
+    description = "Conflicts with what was already accepted"
+
+
+class Unauthorized(DomainError):
+    code = "unauthorized"
+    description = "Missing or wrong bearer token"
+
+
+class Forbidden(DomainError):
+    code = "forbidden"
+    description = "The token may not act on this resource"
+
+
+class TooLarge(DomainError):
+    code = "too_large"
+    description = "The request is too large"
+
+
+_STATUS: dict[type[DomainError], int] = {
+    Invalid: 422,
+    NotFound: 404,
+    Conflict: 409,
+    Unauthorized: 401,
+    Forbidden: 403,
+    TooLarge: 413,
+}
+
+
+def status_of(error: DomainError) -> int:
+    """The HTTP status of a domain error."""
+    for cls in type(error).__mro__:
+        if cls in _STATUS:
+            return _STATUS[cls]
+    return 400
+
+
+def responses(*errors: type[DomainError]) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` entries for the errors an operation may return."""
+    out: dict[int | str, dict[str, Any]] = {}
+    kinds: tuple[type[DomainError], ...] = (*errors, Invalid)
+    for cls in kinds:
+        out[_STATUS[cls]] = {"model": ErrorBody, "description": cls.description}
+    return out
+
+
+def _body(code: str, message: str, field: str | None) -> dict[str, Any]:
+    return ErrorBody(error=code, message=message, field=field).model_dump()
+
+
+async def _domain_handler(_request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, DomainError)
+    headers = {"WWW-Authenticate": "Bearer"} if isinstance(exc, Unauthorized) else None
+    return JSONResponse(
+        _body(exc.code, exc.message, exc.field), status_code=status_of(exc), headers=headers
+    )
+
+
+async def _validation_handler(_request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    errors = exc.errors()
+    first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
+    raw = [str(p) for p in first.get("loc", ())]
+    loc = [p for p in raw if p not in ("body", "query", "path")]
+    # A body that is not JSON, or not an object at all, is the body's fault.
+    if first.get("type") == "json_invalid":
+        field: str | None = "body"
+    else:
+        field = ".".join(loc) or (raw[0] if raw else None)
+    message = "; ".join(_describe(e) for e in errors[:5])
+    return JSONResponse(_body(Invalid.code, message, field), status_code=422)
+
+
+def _describe(error: Any) -> str:
+    if error.get("type") == "json_invalid":
+        at = error.get("loc", ())[-1:]
+        detail = (error.get("ctx") or {}).get("error", "")
+        return f"body: malformed JSON at character {at[0] if at else 0}: {detail}".rstrip(": ")
+    where = ".".join(str(p) for p in error.get("loc", ()) if p != "body") or "body"
+    return f"{where}: {error.get('msg')}"
+
+
+_HTTP_CODES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed", 413: "too_large"}
+
+
+async def _http_handler(_request: Request, exc: Exception) -> JSONResponse:
+    """Errors the framework raises itself (unknown path or method, unparsable body)."""
+    assert isinstance(exc, StarletteHTTPException)
+    code = _HTTP_CODES.get(exc.status_code, "error")
+    # FastAPI's 400 is a body it cannot decode (e.g. JSON that is not UTF-8); 413 is its size.
+    field = "body" if exc.status_code in (400, 413) else None
+    return JSONResponse(
+        _body(code, str(exc.detail), field), status_code=exc.status_code, headers=exc.headers
+    )
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Map domain errors, request validation errors and framework HTTP errors to JSON bodies."""
+    app.add_exception_handler(DomainError, _domain_handler)
+    app.add_exception_handler(RequestValidationError, _validation_handler)
+    app.add_exception_handler(StarletteHTTPException, _http_handler)

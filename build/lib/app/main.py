@@ -1,0 +1,101 @@
+"""The dispatcher service: ``create_app(settings)`` builds everything at start-up."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.responses import PlainTextResponse, RedirectResponse
+from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
+from sqlalchemy import select
+
+from app import migrate
+from app.db import create_db_engine, create_session_factory
+from app.dispatching.endpoints import router as dispatch_router
+from app.errors import install_error_handlers
+from app.models import NetworkRecord
+from app.network.endpoints import router as network_router
+from app.network.service import load_network
+from app.observability import BodyLimitMiddleware, MetricsMiddleware
+from app.observations.endpoints import router as observations_router
+from app.runtime import Runtime
+from app.scenarios import paper_campus_network_data
+from app.settings import Settings
+from app.streams.endpoints import router as streams_router
+from app.vehicles.endpoints import router as vehicles_router
+
+__all__ = ["create_app"]
+
+log = logging.getLogger("hailfleet")
+
+
+def _load_default_network(runtime: Runtime) -> None:
+    with runtime.session_factory.begin() as session:
+        if session.scalars(select(NetworkRecord).where(NetworkRecord.current)).first() is None:
+            data = paper_campus_network_data(runtime.settings.network_seed)
+            load_network(session, runtime, {**data, "name": "paper-campus"})
+            log.info("loaded the default paper-campus network")
+
+
+def create_app(settings: Settings | None = None, *, migrate_on_start: bool = True) -> FastAPI:
+    """The FastAPI application for `settings` (read from the environment when omitted)."""
+    settings = settings or Settings()
+    engine = create_db_engine(settings.database_url)
+    reader = create_db_engine(settings.database_url, writer=False)
+    runtime = Runtime(
+        settings, engine, create_session_factory(engine), create_session_factory(reader)
+    )
+    metrics = runtime.metrics
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        if migrate_on_start:
+            migrate.upgrade(settings.database_url)
+        _load_default_network(runtime)
+        if "admin_token" not in settings.model_fields_set:
+            log.warning(
+                "HAILFLEET_ADMIN_TOKEN is not set; this process's admin token is %s",
+                settings.admin_token.get_secret_value(),
+            )
+        yield
+        engine.dispose()
+        reader.dispose()
+
+    app = FastAPI(
+        title="Hailfleet dispatcher",
+        version="0.1.0",
+        description=(
+            "Learns where hailing customers appear from what shuttles' sensors see, and tells "
+            "each shuttle where to wait and where to drive. Two WebSockets push changes: "
+            "`/v1/vehicles/{vehicle_id}/assignments` (a vehicle's orders) and `/v1/stream` "
+            "(posteriors and plan, for dashboards); see docs/integration.md."
+        ),
+        lifespan=lifespan,
+    )
+    app.state.runtime = runtime
+    install_error_handlers(app)
+    app.include_router(network_router)
+    app.include_router(vehicles_router)
+    app.include_router(observations_router)
+    app.include_router(dispatch_router)
+    app.include_router(streams_router)
+
+    @app.get("/healthz", tags=["operations"])
+    def healthz() -> dict[str, str]:
+        """Liveness: the process answers."""
+        return {"status": "ok"}
+
+    @app.get("/metrics", tags=["operations"], response_class=PlainTextResponse)
+    def read_metrics() -> PlainTextResponse:
+        """Prometheus metrics."""
+        return PlainTextResponse(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
+
+    @app.get("/", include_in_schema=False)
+    def root() -> RedirectResponse:
+        return RedirectResponse("/docs")
+
+    app.add_middleware(MetricsMiddleware, metrics=metrics)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    return app

@@ -1,0 +1,27 @@
+"""``/v1/network``."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.deps import AdminDep, ReaderDep, ReadSessionDep, RuntimeDep, SessionDep
+from app.errors import TooLarge, Unauthorized, responses
+from app.network import service
+from app.network.schemas import NetworkCreate, NetworkPublic
+
+router = APIRouter(prefix="/v1/network", tags=["network"])
+
+
+@router.get("", response_model=NetworkPublic, responses=responses(Unauthorized))
+def read_network(session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep) -> NetworkPublic:
+    """The current network."""
+    record, _net = runtime.networks.current(session)
+    return service.public(record)
+
+
+@router.put("", response_model=NetworkPublic, responses=responses(Unauthorized, TooLarge))
+def load_network(
+    body: NetworkCreate, session: SessionDep, runtime: RuntimeDep, _admin: AdminDep
+) -> NetworkPublic:
+    """Load a network (admin): validated by the engine, it replaces the current one."""
+    return service.public(service.load_network(session, runtime, body))

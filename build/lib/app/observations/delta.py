@@ -1,0 +1,96 @@
+"""A batch resolved against a network: what it adds to the sufficient statistics.
+
+Pure: used both when a batch is accepted and when the statistics are rebuilt from the log, so
+the two cannot disagree.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+from app.engine import Network
+from app.errors import Invalid
+from app.observations.schemas import BatchCreate
+
+__all__ = ["Delta", "resolve"]
+
+
+@dataclass
+class Delta:
+    """Integer increments of the statistics, keyed by link or node index (time in us)."""
+
+    link_pedestrians: Counter[int] = field(default_factory=Counter)
+    link_window_us: Counter[int] = field(default_factory=Counter)
+    node_customers: Counter[int] = field(default_factory=Counter)
+    node_non_customers: Counter[int] = field(default_factory=Counter)
+    hails: Counter[tuple[int, int]] = field(default_factory=Counter)  # (node, horizon)
+    # The vehicle's latest reported state: (time, order, node index, "free" | "serving", x, y).
+    state: tuple[float, int, int, str, float | None, float | None] | None = None
+    observations: int = 0
+
+
+def _node(net: Network, node_id: str, where: str) -> int:
+    try:
+        return net.node_index(node_id)
+    except ValueError:
+        raise Invalid(f"{where}: unknown node {node_id!r}", field=where) from None
+
+
+def _link(net: Network, link_id: str, where: str) -> int:
+    try:
+        return net.link_index(link_id)
+    except ValueError:
+        raise Invalid(f"{where}: unknown link {link_id!r}", field=where) from None
+
+
+def _time(value: float, event_time: float, where: str) -> None:
+    if value > event_time:
+        raise Invalid(
+            f"{where} = {value} is after the batch's event_time {event_time}", field=where
+        )
+
+
+def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
+    """The statistics increments of `batch` on `net`, or `Invalid` naming the bad field."""
+    d = Delta()
+    for i, lc in enumerate(batch.link_counts):
+        where = f"link_counts[{i}]"
+        link = _link(net, lc.link, f"{where}.link")
+        _time(lc.time, batch.event_time, f"{where}.time")
+        d.link_pedestrians[link] += lc.pedestrians
+        d.link_window_us[link] += max(1, round(lc.window_s * 1e6))
+    for i, no in enumerate(batch.node_observations):
+        where = f"node_observations[{i}]"
+        node = _node(net, no.node, f"{where}.node")
+        _time(no.time, batch.event_time, f"{where}.time")
+        d.node_non_customers[node] += no.non_customers
+    events: list[tuple[float, int, int, str, float | None, float | None]] = []
+    for i, pu in enumerate(batch.pickups):
+        where = f"pickups[{i}]"
+        node = _node(net, pu.node, f"{where}.node")
+        _time(pu.time, batch.event_time, f"{where}.time")
+        d.node_customers[node] += 1
+        d.hails[(node, math.floor(pu.time / horizon_s))] += 1
+        events.append((pu.time, 0, node, "serving", None, None))
+    for i, do in enumerate(batch.dropoffs):
+        where = f"dropoffs[{i}]"
+        node = _node(net, do.node, f"{where}.node")
+        _time(do.time, batch.event_time, f"{where}.time")
+        events.append((do.time, 1, node, "free", None, None))
+    if batch.status is not None:
+        st = batch.status
+        node = _node(net, st.node, "status.node")
+        _time(st.time, batch.event_time, "status.time")
+        events.append((st.time, 2, node, st.state, st.x, st.y))
+    if events:
+        d.state = max(events, key=lambda e: (e[0], e[1]))
+    d.observations = (
+        len(batch.link_counts)
+        + len(batch.node_observations)
+        + len(batch.pickups)
+        + len(batch.dropoffs)
+        + (batch.status is not None)
+    )
+    return d

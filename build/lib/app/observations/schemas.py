@@ -1,0 +1,91 @@
+"""Observation batch bodies: what a shuttle reports."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = [
+    "BatchAck",
+    "BatchCreate",
+    "DropoffIn",
+    "LinkCountIn",
+    "NodeObservationIn",
+    "PickupIn",
+    "StatusIn",
+]
+
+_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+_TIME = Field(ge=0.0, le=1e12, description="event time, seconds")
+
+
+class LinkCountIn(BaseModel):
+    """Pedestrians who entered a link while the vehicle traversed it (moving observer)."""
+
+    model_config = _STRICT
+
+    link: str = Field(min_length=1, max_length=140)
+    pedestrians: int = Field(ge=0, le=100_000)
+    window_s: float = Field(gt=0.0, le=86_400.0)
+    time: float = _TIME
+
+
+class NodeObservationIn(BaseModel):
+    """Non-customer pedestrians seen arriving at a node while the vehicle was there."""
+
+    model_config = _STRICT
+
+    node: str = Field(min_length=1, max_length=64)
+    non_customers: int = Field(ge=0, le=100_000)
+    window_s: float = Field(gt=0.0, le=86_400.0)
+    time: float = _TIME
+
+
+class PickupIn(BaseModel):
+    """A hail served: a customer picked up at a node."""
+
+    model_config = _STRICT
+
+    node: str = Field(min_length=1, max_length=64)
+    time: float = _TIME
+
+
+class DropoffIn(BaseModel):
+    model_config = _STRICT
+
+    node: str = Field(min_length=1, max_length=64)
+    time: float = _TIME
+
+
+class StatusIn(BaseModel):
+    """Where the vehicle is and whether it is free."""
+
+    model_config = _STRICT
+
+    node: str = Field(min_length=1, max_length=64)
+    state: Literal["free", "serving"]
+    x: float | None = Field(None, ge=-1e7, le=1e7)
+    y: float | None = Field(None, ge=-1e7, le=1e7)
+    time: float = _TIME
+
+
+class BatchCreate(BaseModel):
+    """One report of a shuttle; `seq` makes retries safe (same number, same body: counted once)."""
+
+    model_config = _STRICT
+
+    seq: int = Field(ge=1, le=2**53)
+    event_time: float = _TIME
+    link_counts: list[LinkCountIn] = Field(default_factory=list, max_length=100_000)
+    node_observations: list[NodeObservationIn] = Field(default_factory=list, max_length=100_000)
+    pickups: list[PickupIn] = Field(default_factory=list, max_length=100_000)
+    dropoffs: list[DropoffIn] = Field(default_factory=list, max_length=100_000)
+    status: StatusIn | None = None
+
+
+class BatchAck(BaseModel):
+    seq: int
+    duplicate: bool = Field(description="true when this batch had already been accepted")
+    observations: int
+    clock: float = Field(description="the service's event-time clock after this batch")

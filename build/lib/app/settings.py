@@ -1,0 +1,43 @@
+"""Service settings: one pydantic-settings class, built once at start-up."""
+
+from __future__ import annotations
+
+import secrets
+from typing import Literal
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["Settings"]
+
+PlannerName = Literal["chance_constrained", "expected_value", "sensing"]
+
+
+class Settings(BaseSettings):
+    """Every knob of the service, read from ``HAILFLEET_*`` environment variables."""
+
+    model_config = SettingsConfigDict(env_prefix="HAILFLEET_", extra="ignore")
+
+    database_url: str = "sqlite:///./hailfleet.db"
+    admin_token: SecretStr = Field(default_factory=lambda: SecretStr(secrets.token_urlsafe(24)))
+    open_reads: bool = True
+    planner: PlannerName = "chance_constrained"
+    eta: float = Field(0.9, gt=0.0, lt=1.0)
+    horizon_s: float = Field(300.0, gt=0.0)
+    max_batch_items: int = Field(1000, ge=1)
+    max_body_bytes: int = Field(2_000_000, ge=1024)
+    future_tolerance_s: float = Field(3600.0, gt=0.0)
+    route_links: int = Field(5, ge=1)
+    prior_link_alpha: float = Field(1.0, gt=0.0)
+    prior_link_beta: float = Field(60.0, gt=0.0, description="seconds")
+    prior_fraction_a: float = Field(1.0, gt=0.0)
+    prior_fraction_b: float = Field(1.0, gt=0.0)
+    network_seed: int = 2017
+    log_level: str = "INFO"
+
+    @field_validator("database_url")
+    @classmethod
+    def _known_backend(cls, value: str) -> str:
+        if not value.startswith(("sqlite", "postgresql")):
+            raise ValueError("database_url must be an sqlite:// or postgresql+psycopg:// URL")
+        return value

@@ -1,0 +1,155 @@
+"""WebSockets that push changes (WebSockets are not part of the OpenAPI document).
+
+``/v1/vehicles/{vehicle_id}/assignments``
+    The vehicle's own token (``Authorization: Bearer <token>``, or ``?token=<token>`` for
+    clients that cannot set headers).  On connect, the current order, exactly the body of
+    ``GET /v1/vehicles/{vehicle_id}/assignment``; then the order again whenever it changes
+    (its ``version`` or ``horizon``, or anything when a new network restarted the versions).
+
+``/v1/stream``
+    For dashboards; open like the REST reads unless ``open_reads`` is off, then any admin or
+    vehicle token.  On connect ``{"type": "snapshot", "revision", "clock", "plan", "nodes",
+    "links"}`` (the bodies of ``GET /v1/plan``, ``/v1/posteriors/nodes`` and
+    ``/v1/posteriors/links``); then ``{"type": "update", ...}`` with the same fields whenever the
+    service's revision moved, at most one message per poll interval (0.2 s).
+
+A refused token is closed with code 1008 (policy violation) right after the handshake, the
+reason saying why.  Messages from the client are ignored.  All database and serialization work
+runs in the thread pool (:mod:`app.streams.service`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Awaitable, Callable
+
+import anyio
+from fastapi import APIRouter, WebSocket
+from starlette.concurrency import run_in_threadpool
+from starlette.status import WS_1008_POLICY_VIOLATION
+from starlette.websockets import WebSocketDisconnect
+
+from app.errors import NotFound
+from app.runtime import Runtime
+from app.streams import service
+
+__all__ = ["POLL_INTERVAL_S", "RECHECK_S", "router"]
+
+POLL_INTERVAL_S = 0.2
+"""How often a connection looks at the service state (and so at most 5 messages a second)."""
+RECHECK_S = 5.0
+"""A vehicle's order is recomputed on every assignment change; on other changes (batches that
+moved neither the fleet nor the horizon) at most this often, as a safety net."""
+
+router = APIRouter(prefix="/v1", tags=["streams"])
+
+
+def _runtime(websocket: WebSocket) -> Runtime:
+    runtime: Runtime = websocket.app.state.runtime
+    return runtime
+
+
+def _watcher(websocket: WebSocket) -> service.StateWatcher:
+    state = websocket.app.state
+    watcher: service.StateWatcher | None = getattr(state, "stream_watcher", None)
+    if watcher is None:
+        watcher = state.stream_watcher = service.StateWatcher(_runtime(websocket), POLL_INTERVAL_S)
+    return watcher
+
+
+def _token(websocket: WebSocket) -> str | None:
+    return service.bearer_token(
+        websocket.headers.get("authorization"), websocket.query_params.get("token")
+    )
+
+
+def _reason(text: str) -> str:
+    """`text` cut to the 123 bytes a close frame's reason may hold."""
+    return text.encode()[:123].decode(errors="ignore")
+
+
+async def _refuse(websocket: WebSocket, reason: str) -> None:
+    """Accept, then close with 1008: every client sees the code and the reason."""
+    await websocket.accept()
+    await websocket.close(code=WS_1008_POLICY_VIOLATION, reason=_reason(reason))
+
+
+async def _until_disconnect(websocket: WebSocket, push: Callable[[], Awaitable[None]]) -> None:
+    """Run `push` until it returns or the client goes away, whichever comes first."""
+
+    async def listen(scope: anyio.CancelScope) -> None:
+        while (await websocket.receive())["type"] != "websocket.disconnect":
+            pass
+        scope.cancel()
+
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(listen, tg.cancel_scope)
+        with contextlib.suppress(WebSocketDisconnect):  # a send to a client that has gone
+            await push()
+        tg.cancel_scope.cancel()
+
+
+@router.websocket("/vehicles/{vehicle_id}/assignments")
+async def assignment_stream(websocket: WebSocket, vehicle_id: str) -> None:
+    """The vehicle's order on connect, then again whenever it changes."""
+    runtime = _runtime(websocket)
+    refusal = await run_in_threadpool(
+        service.vehicle_refusal, runtime, vehicle_id, _token(websocket)
+    )
+    if refusal is not None:
+        await _refuse(websocket, refusal)
+        return
+    await websocket.accept()
+    watcher = _watcher(websocket)
+    horizon_s = runtime.settings.horizon_s
+
+    async def push() -> None:
+        state = await watcher.current()
+        try:
+            message = await run_in_threadpool(service.assignment_message, runtime, vehicle_id)
+            await websocket.send_text(message)
+            checked_at = time.monotonic()
+            while True:
+                await anyio.sleep(POLL_INTERVAL_S)
+                now = await watcher.current()
+                if now.revision <= state.revision:
+                    continue
+                moved = now.assignment_key(horizon_s) != state.assignment_key(horizon_s)
+                if not moved and time.monotonic() - checked_at < RECHECK_S:
+                    continue
+                state, checked_at = now, time.monotonic()
+                new = await run_in_threadpool(service.assignment_message, runtime, vehicle_id)
+                # Any change, not only of version or horizon: loading a network clears the
+                # orders, and versions start again from 1.
+                if new != message:
+                    message = new
+                    await websocket.send_text(message)
+        except NotFound as exc:
+            await websocket.close(code=WS_1008_POLICY_VIOLATION, reason=_reason(exc.message))
+
+    await _until_disconnect(websocket, push)
+
+
+@router.websocket("/stream")
+async def dashboard_stream(websocket: WebSocket) -> None:
+    """A snapshot of the plan and posteriors on connect, then an update on every revision."""
+    runtime = _runtime(websocket)
+    refusal = await run_in_threadpool(service.reader_refusal, runtime, _token(websocket))
+    if refusal is not None:
+        await _refuse(websocket, refusal)
+        return
+    await websocket.accept()
+    watcher = _watcher(websocket)
+
+    async def push() -> None:
+        revision, text = await run_in_threadpool(service.dashboard_message, runtime, "snapshot")
+        await websocket.send_text(text)
+        while True:
+            await anyio.sleep(POLL_INTERVAL_S)
+            if (await watcher.current()).revision <= revision:
+                continue
+            revision, text = await run_in_threadpool(service.dashboard_message, runtime, "update")
+            await websocket.send_text(text)
+
+    await _until_disconnect(websocket, push)

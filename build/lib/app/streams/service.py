@@ -1,0 +1,240 @@
+"""What the change streams read: synchronous database work, run in the thread pool.
+
+Both WebSockets learn of changes by polling the one ``service_state`` row: its ``revision`` is
+bumped by every accepted batch and every assignment change, in the same transaction, so it works
+across worker processes with no broker.  :class:`StateWatcher` polls it at most once per interval
+for all the connections of a process; a connection recomputes its message only when the row
+changed, in the thread pool, and serializes it there too.
+"""
+
+from __future__ import annotations
+
+import hmac
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+from pydantic import BaseModel
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
+
+from app.dispatching.schemas import LinkPosteriorPublic, NodePosteriorPublic, PlanPublic
+from app.dispatching.service import Dispatcher
+from app.models import ServiceState, Vehicle
+from app.runtime import Runtime
+from app.security import hash_token, token_matches
+
+__all__ = [
+    "DashboardMessage",
+    "StateView",
+    "StateWatcher",
+    "assignment_message",
+    "bearer_token",
+    "dashboard_message",
+    "read_state",
+    "reader_refusal",
+    "vehicle_refusal",
+]
+
+
+# -- the service state --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StateView:
+    """The columns of ``service_state`` the streams watch."""
+
+    revision: int
+    fleet_revision: int
+    assigned_revision: int
+    assigned_horizon: int
+    clock: float
+
+    def assignment_key(self, horizon_s: float) -> tuple[int, int, int, int]:
+        """What every assignment change moves: the fleet, its assignment, the horizon.
+
+        Assignments are recomputed (and their versions bumped) only when the fleet changed
+        since they were made or the clock entered a new horizon, and recomputing records both
+        in this row; so while this key stands still no vehicle's order can have changed, even
+        though the revision moves with every batch.
+        """
+        return (
+            self.fleet_revision,
+            self.assigned_revision,
+            self.assigned_horizon,
+            math.floor(self.clock / horizon_s),
+        )
+
+
+def _read_state(session: Session) -> StateView:
+    row = session.execute(
+        select(
+            ServiceState.revision,
+            ServiceState.fleet_revision,
+            ServiceState.assigned_revision,
+            ServiceState.assigned_horizon,
+            ServiceState.clock,
+        ).where(ServiceState.id == 1)
+    ).one()
+    return StateView(int(row[0]), int(row[1]), int(row[2]), int(row[3]), float(row[4]))
+
+
+def read_state(runtime: Runtime) -> StateView:
+    """The service state now (one primary-key read in a read-only transaction)."""
+    with runtime.read_factory() as session:
+        return _read_state(session)
+
+
+class StateWatcher:
+    """The service state of one process, read at most about once per `interval` seconds.
+
+    Every stream connection asks for it on each tick; a value younger than `interval` is
+    answered on the event loop without touching the database, an older one is re-read in the
+    thread pool (once: concurrent askers wait for that read and share it).  Holds no
+    event-loop primitives, so one watcher serves any number of event loops.
+    """
+
+    def __init__(self, runtime: Runtime, interval: float) -> None:
+        self.runtime = runtime
+        self.interval = interval
+        self._lock = threading.Lock()
+        self._value: StateView | None = None
+        self._read_at = -math.inf
+
+    def _fresh(self) -> StateView | None:
+        if time.monotonic() - self._read_at < self.interval:
+            return self._value
+        return None
+
+    def poll(self) -> StateView:
+        """The state, re-read unless another thread just did (blocking: thread pool only)."""
+        with self._lock:
+            value = self._fresh()
+            if value is None:
+                value = read_state(self.runtime)
+                self._value, self._read_at = value, time.monotonic()
+            return value
+
+    async def current(self) -> StateView:
+        """The state as of at most about `interval` seconds ago."""
+        value = self._fresh()
+        if value is not None:
+            return value
+        return await run_in_threadpool(self.poll)
+
+
+# -- authentication -----------------------------------------------------------------------
+
+
+def bearer_token(authorization: str | None, query_token: str | None) -> str | None:
+    """The token of an ``Authorization: Bearer`` header, else of the ``token`` query parameter.
+
+    >>> bearer_token("Bearer abc", None), bearer_token(None, "xyz"), bearer_token("Basic a", None)
+    ('abc', 'xyz', None)
+    """
+    if authorization:
+        scheme, _, credentials = authorization.strip().partition(" ")
+        if scheme.lower() == "bearer" and credentials.strip():
+            return credentials.strip()
+        return None
+    return query_token or None
+
+
+def _is_admin(runtime: Runtime, token: str) -> bool:
+    return hmac.compare_digest(
+        token.encode(), runtime.settings.admin_token.get_secret_value().encode()
+    )
+
+
+def _token_owner(session: Session, token: str) -> str | None:
+    return session.scalars(
+        select(Vehicle.id).where(Vehicle.token_hash == hash_token(token))
+    ).first()
+
+
+def vehicle_refusal(runtime: Runtime, vehicle_id: str, token: str | None) -> str | None:
+    """Why `token` may not follow `vehicle_id`'s assignments (``None``: it may).
+
+    Only the vehicle's own token will do, as for ``GET /v1/vehicles/{id}/assignment``; the
+    reasons are the REST errors' messages.
+    """
+    if token is None:
+        return "the vehicle's bearer token is required"
+    with runtime.read_factory() as session:
+        # No id holds a NUL character, and PostgreSQL refuses one in a query parameter.
+        vehicle = None if "\x00" in vehicle_id else session.get(Vehicle, vehicle_id)
+        if vehicle is not None and token_matches(token, vehicle.token_hash):
+            return None
+        if _token_owner(session, token) is not None:
+            return f"this token belongs to another vehicle, not {vehicle_id!r}"
+        if vehicle is None and _is_admin(runtime, token):
+            return f"no vehicle {vehicle_id!r}"
+        return "wrong vehicle token"
+
+
+def reader_refusal(runtime: Runtime, token: str | None) -> str | None:
+    """Why `token` may not read (``None``: it may): reads are open unless ``open_reads`` is off,
+    then any admin or vehicle token will do, as for the REST reads."""
+    if runtime.settings.open_reads:
+        return None
+    if token is None:
+        return "a bearer token is required to read"
+    if _is_admin(runtime, token):
+        return None
+    with runtime.read_factory() as session:
+        if _token_owner(session, token) is not None:
+            return None
+    return "wrong token"
+
+
+# -- messages -----------------------------------------------------------------------------
+
+
+def assignment_message(runtime: Runtime, vehicle_id: str) -> str:
+    """The vehicle's current order as JSON text, the ``GET /v1/vehicles/{id}/assignment`` body.
+
+    Refreshed exactly as the GET does (plans the horizon if nobody has, reassigns if the fleet
+    changed); `NotFound` if the vehicle is gone.
+    """
+    return Dispatcher(runtime).assignment(vehicle_id).model_dump_json()
+
+
+class DashboardMessage(BaseModel):
+    """A ``/v1/stream`` message: the plan and every posterior, as their GETs return them."""
+
+    type: Literal["snapshot", "update"]
+    revision: int
+    clock: float
+    plan: PlanPublic
+    nodes: list[NodePosteriorPublic]
+    links: list[LinkPosteriorPublic]
+
+
+def dashboard_message(
+    runtime: Runtime, kind: Literal["snapshot", "update"], *, attempts: int = 3
+) -> tuple[int, str]:
+    """The plan and posteriors now, and the revision they reflect, as JSON text.
+
+    The plan is read (or computed) in a transaction of its own, so the revision is read before
+    and after: when they differ, something happened in between and it is read again.  After
+    `attempts` the earlier revision is reported, which the content reflects at least, so the
+    caller's next poll sends the rest.
+    """
+    dispatcher = Dispatcher(runtime)
+    before = read_state(runtime).revision
+    for attempt in range(attempts):
+        plan = dispatcher.plan()
+        with runtime.read_factory() as session:
+            state = _read_state(session)
+            nodes = dispatcher.node_posteriors(session)
+            links = dispatcher.link_posteriors(session)
+        if state.revision == before or attempt == attempts - 1:
+            break
+        before = state.revision
+    message = DashboardMessage(
+        type=kind, revision=before, clock=state.clock, plan=plan, nodes=nodes, links=links
+    )
+    return before, message.model_dump_json()

@@ -1,0 +1,210 @@
+"""Durability: a real ``hailfleet serve`` process is SIGKILLed while batches are in flight.
+
+After a restart on the same database every acknowledged batch is in the event log exactly once,
+batches that committed without their acknowledgement are there whole (never partially), the
+statistics are exactly the sums of the logged batches and equal the rebuild from the log, and
+retrying every unacknowledged batch now succeeds (as a duplicate if it had committed).
+
+The kill moment is random; the seed is printed (and can be fixed with HAILFLEET_E2E_SEED).
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from app.db import create_db_engine, create_session_factory
+from app.observations.rebuild import rebuild
+from app.observations.schemas import BatchCreate
+from tests.conftest import ADMIN, make_settings
+from tests.e2e.server import Server, Totals, logged_batches, random_batch, stored_totals
+
+VEHICLES = 6
+ROUNDS = 2  # kill, restart, verify; twice
+BUDGET_S = 55.0
+TIMEOUT = httpx.Timeout(10.0, connect=2.0)
+
+Key = tuple[str, int]
+
+
+def _canonical(body: dict[str, Any]) -> dict[str, Any]:
+    return BatchCreate.model_validate(body).model_dump(mode="json")
+
+
+class Stream:
+    """One client thread per vehicle posting consecutive batches until the server goes away."""
+
+    def __init__(
+        self,
+        url: str,
+        fleet: list[tuple[str, dict[str, str]]],
+        links: list[str],
+        nodes: list[str],
+        next_seq: dict[str, int],
+        seed: int,
+    ) -> None:
+        self.url, self.fleet, self.links, self.nodes = url, fleet, links, nodes
+        self.next_seq = next_seq
+        self.seed = seed
+        self.lock = threading.Lock()
+        self.sent: dict[Key, dict[str, Any]] = {}
+        self.acked: set[Key] = set()
+        self.unacked: set[Key] = set()
+        self.in_flight = 0
+        self.failures: list[str] = []
+        self.stop = threading.Event()
+        self.threads = [
+            threading.Thread(target=self._run, args=(vid, auth, i), daemon=True)
+            for i, (vid, auth) in enumerate(fleet)
+        ]
+
+    def start(self) -> None:
+        for t in self.threads:
+            t.start()
+
+    def join(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        for t in self.threads:
+            t.join(max(0.0, deadline - time.monotonic()))
+        assert not any(t.is_alive() for t in self.threads), "client threads did not stop"
+
+    def _run(self, vid: str, auth: dict[str, str], i: int) -> None:
+        rng = random.Random(self.seed * 1000 + i)
+        with httpx.Client(base_url=self.url, timeout=TIMEOUT, trust_env=False) as http:
+            while not self.stop.is_set():
+                seq = self.next_seq[vid]
+                body = random_batch(rng, seq, 10.0 + seq, self.links, self.nodes, max_items=20)
+                key = (vid, seq)
+                with self.lock:
+                    self.sent[key] = body
+                    self.in_flight += 1
+                try:
+                    r = http.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth)
+                except httpx.TransportError:
+                    with self.lock:
+                        self.unacked.add(key)
+                    return  # the server is gone
+                finally:
+                    with self.lock:
+                        self.in_flight -= 1
+                with self.lock:
+                    if r.status_code == 200 and r.json()["duplicate"] is False:
+                        self.acked.add(key)
+                        self.next_seq[vid] = seq + 1
+                    else:
+                        self.failures.append(f"{key}: {r.status_code} {r.text[:200]}")
+                        return
+
+
+def _register(srv: Server, n: int) -> tuple[list[tuple[str, dict[str, str]]], list[str], list[str]]:
+    with httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False) as http:
+        net = http.get("/v1/network").json()
+        fleet = []
+        for i in range(n):
+            r = http.post("/v1/vehicles", json={"name": f"d{i}"}, headers=srv.admin)
+            assert r.status_code == 201, r.text
+            fleet.append((r.json()["id"], {"Authorization": f"Bearer {r.json()['token']}"}))
+    return fleet, [x["id"] for x in net["links"]], [x["id"] for x in net["nodes"]]
+
+
+def _rebuild_differences(url: str) -> tuple[int, list[str]]:
+    settings = make_settings(url)
+    engine = create_db_engine(url)
+    try:
+        with create_session_factory(engine).begin() as session:
+            result = rebuild(session, settings.horizon_s, settings.route_links, fix=False)
+        return result.batches, result.differences
+    finally:
+        engine.dispose()
+
+
+def _expected(bodies: dict[Key, dict[str, Any]], keys: set[Key]) -> Totals:
+    out = Totals()
+    for key in keys:
+        out.add(bodies[key])
+    return out
+
+
+def test_sigkill_mid_stream_loses_no_acknowledged_batch(database_url: str, tmp_path: Path) -> None:
+    began = time.monotonic()
+    seed = int(os.environ.get("HAILFLEET_E2E_SEED", random.randrange(2**31)))
+    print(f"HAILFLEET_E2E_SEED={seed}")
+    rng = random.Random(seed)
+    srv = Server(database_url, ADMIN, log_dir=tmp_path)
+    try:
+        srv.start()
+        fleet, links, nodes = _register(srv, VEHICLES)
+        next_seq = {vid: 1 for vid, _ in fleet}
+        sent: dict[Key, dict[str, Any]] = {}
+        accepted: set[Key] = set()  # acknowledged, or found committed after a restart
+        for round_ in range(ROUNDS):
+            stream = Stream(srv.url, fleet, links, nodes, next_seq, seed + round_)
+            stream.start()
+            # A random moment mid-stream, with at least one request in flight.
+            want = rng.randint(10, 120)
+            deadline = time.monotonic() + 15.0
+            while len(stream.acked) < want and time.monotonic() < deadline:
+                time.sleep(0.002)
+            while stream.in_flight == 0 and time.monotonic() < deadline:
+                time.sleep(0.0005)
+            time.sleep(rng.uniform(0.0, 0.004))
+            in_flight = stream.in_flight
+            srv.kill()
+            stream.join(20.0)
+            assert stream.failures == [], stream.failures[:5]
+            assert stream.acked, "nothing was acknowledged before the kill"
+            assert in_flight > 0 and stream.unacked, "no request was in flight at the kill"
+            sent.update(stream.sent)
+
+            srv.start()  # the same database, a new process
+            log = logged_batches(database_url)
+            assert all(n == 1 for n, _body in log.values()), "a batch is logged twice"
+            missing = (accepted | stream.acked) - set(log)
+            assert not missing, f"acknowledged batches lost: {sorted(missing)[:5]}"
+            assert set(log) <= set(sent), "the log holds batches nobody sent"
+            for key, (_n, body) in log.items():
+                assert body == _canonical(sent[key]), f"{key} is not logged as sent"
+            committed_unacked = set(log) & stream.unacked
+            print(
+                f"round {round_}: killed after {len(stream.acked)} acks with {in_flight} in "
+                f"flight; {len(committed_unacked)} of {len(stream.unacked)} unacknowledged "
+                f"batches had committed"
+            )
+            # Whole batches only: the statistics are exactly the sums of the logged batches.
+            assert stored_totals(database_url) == _expected(sent, set(log))
+            batches, differences = _rebuild_differences(database_url)
+            assert differences == [] and batches == len(log)
+
+            # Retrying every unacknowledged batch now works, and counts it once.
+            vehicles = dict(fleet)
+            with httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False) as http:
+                for key in sorted(stream.unacked):
+                    vid, seq = key
+                    url = f"/v1/vehicles/{vid}/observations"
+                    for _attempt in range(2):
+                        r = http.post(url, json=sent[key], headers=vehicles[vid])
+                        assert r.status_code == 200, r.text
+                        assert r.json()["duplicate"] is (_attempt == 1 or key in log)
+                    next_seq[vid] = max(next_seq[vid], seq + 1)
+            accepted |= set(log) | stream.unacked
+            assert stored_totals(database_url) == _expected(sent, accepted)
+            batches, differences = _rebuild_differences(database_url)
+            assert differences == [] and batches == len(accepted)
+
+        # The restarted service keeps accepting new batches after all that.
+        vid, auth = fleet[0]
+        body = random_batch(rng, next_seq[vid], 10.0 + next_seq[vid], links, nodes)
+        r = httpx.post(
+            f"{srv.url}/v1/vehicles/{vid}/observations", json=body, headers=auth, timeout=TIMEOUT
+        )
+        assert r.status_code == 200 and r.json()["duplicate"] is False
+    finally:
+        srv.kill()
+    elapsed = time.monotonic() - began
+    assert elapsed < BUDGET_S, f"took {elapsed:.1f} s"

@@ -1,0 +1,251 @@
+"""The event log and ``hailfleet db rebuild``: every posterior can be recomputed from the log.
+
+After any sequence of accepted, retried and rejected batches the stored statistics are exactly
+what replaying the log gives (and what the client-side sums of the accepted batches give);
+``rebuild --check`` reports a tampered statistic and exits 1, ``rebuild`` repairs it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import random
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from sqlalchemy import create_engine, delete, select, update
+
+from app import cli
+from app.db import create_db_engine, create_session_factory
+from app.models import HailCount, LinkStat, NodeStat
+from app.observations.rebuild import Rebuild, rebuild
+from app.settings import Settings
+from tests.conftest import register
+from tests.e2e.server import Totals, logged_batches, random_batch, stored_totals
+
+
+def _ids(client: TestClient) -> tuple[list[str], list[str]]:
+    net = client.get("/v1/network").json()
+    return [n["id"] for n in net["nodes"]], [link["id"] for link in net["links"]]
+
+
+def _rebuild(url: str, settings: Settings, *, fix: bool = False) -> Rebuild:
+    engine = create_db_engine(url)
+    try:
+        with create_session_factory(engine).begin() as session:
+            return rebuild(session, settings.horizon_s, settings.route_links, fix=fix)
+    finally:
+        engine.dispose()
+
+
+def _post(client: TestClient, vid: str, auth: dict[str, str], body: dict[str, Any]) -> Any:
+    return client.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth)
+
+
+def test_random_batches_rebuild_to_the_stored_posteriors(
+    client: TestClient, settings: Settings, database_url: str
+) -> None:
+    """Seeded: 240 batches from 4 vehicles, with retries, conflicts and rejected batches."""
+    rng = random.Random(20260214)
+    nodes, links = _ids(client)
+    fleet = [register(client, f"v{i}") for i in range(4)]
+    seqs = {vid: itertools.count(1) for vid, _ in fleet}
+    expected = Totals()
+    accepted: dict[tuple[str, int], dict[str, Any]] = {}
+    t = 0.0
+    for _ in range(240):
+        t += rng.uniform(0.0, 15.0)
+        vid, auth = rng.choice(fleet)
+        seq = next(seqs[vid])
+        body = random_batch(rng, seq, round(t, 3), links, nodes)
+        kind = rng.random()
+        if kind < 0.1:
+            # A bad item anywhere rejects the whole batch; the seq stays free.
+            bad = {"link": "no-such-link", "pedestrians": 1, "window_s": 1.0, "time": 0.0}
+            r = _post(client, vid, auth, {**body, "link_counts": [*body["link_counts"], bad]})
+            assert r.status_code == 422, r.text
+        r = _post(client, vid, auth, body)
+        assert r.status_code == 200, r.text
+        assert r.json()["duplicate"] is False
+        expected.add(body)
+        accepted[(vid, seq)] = body
+        if kind > 0.85:
+            again = _post(client, vid, auth, body)
+            assert again.status_code == 200 and again.json()["duplicate"] is True
+            changed = {**body, "event_time": body["event_time"] + 1.0}
+            assert _post(client, vid, auth, changed).status_code == 409
+
+    assert stored_totals(database_url) == expected
+    log = logged_batches(database_url)
+    assert set(log) == set(accepted)
+    assert all(n == 1 for n, _body in log.values())
+    result = _rebuild(database_url, settings)
+    assert result.batches == len(accepted)
+    assert result.differences == []
+
+
+_link_item = st.fixed_dictionaries(
+    {
+        "pedestrians": st.integers(0, 100_000),
+        "window_s": st.floats(1e-6, 86_400.0, allow_nan=False, allow_infinity=False),
+        "ago": st.floats(0.0, 100.0),
+    }
+)
+_node_item = st.fixed_dictionaries({"non_customers": st.integers(0, 100_000)})
+_batch_spec = st.fixed_dictionaries(
+    {
+        "dt": st.floats(0.0, 400.0),
+        "links": st.lists(st.tuples(st.integers(0, 10_000), _link_item), max_size=8),
+        "nodes": st.lists(st.tuples(st.integers(0, 10_000), _node_item), max_size=8),
+        "pickups": st.lists(st.tuples(st.integers(0, 10_000), st.floats(0.0, 100.0)), max_size=3),
+        "vehicle": st.integers(0, 2),
+        "retry": st.booleans(),
+    }
+)
+
+
+@settings(
+    max_examples=25,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(specs=st.lists(_batch_spec, min_size=1, max_size=6))
+def test_any_batches_rebuild_without_difference(
+    client: TestClient, settings: Settings, database_url: str, specs: list[dict[str, Any]]
+) -> None:
+    """Property: whatever was accepted so far, replaying the log gives the stored statistics.
+
+    The database is shared between examples (the fixture is per test), so the property is
+    checked on an ever-growing log, which is exactly what it claims.
+    """
+    state = client.app.state  # type: ignore[attr-defined]
+    if not hasattr(state, "hyp"):
+        nodes, links = _ids(client)
+        fleet = [register(client, f"h{i}") for i in range(3)]
+        state.hyp = {"nodes": nodes, "links": links, "fleet": fleet, "seq": 0, "t": 0.0}
+    hyp = state.hyp
+    nodes, links = hyp["nodes"], hyp["links"]
+    for spec in specs:
+        hyp["seq"] += 1
+        hyp["t"] += spec["dt"]
+        t = hyp["t"]
+        body = {
+            "seq": hyp["seq"],
+            "event_time": t,
+            "link_counts": [
+                {
+                    "link": links[i % len(links)],
+                    "pedestrians": item["pedestrians"],
+                    "window_s": item["window_s"],
+                    "time": max(0.0, t - item["ago"]),
+                }
+                for i, item in spec["links"]
+            ],
+            "node_observations": [
+                {
+                    "node": nodes[i % len(nodes)],
+                    "non_customers": item["non_customers"],
+                    "window_s": 1.0,
+                    "time": t,
+                }
+                for i, item in spec["nodes"]
+            ],
+            "pickups": [
+                {"node": nodes[i % len(nodes)], "time": max(0.0, t - ago)}
+                for i, ago in spec["pickups"]
+            ],
+        }
+        vid, auth = hyp["fleet"][spec["vehicle"]]
+        for _ in range(2 if spec["retry"] else 1):
+            r = _post(client, vid, auth, body)
+            assert r.status_code == 200, r.text
+    result = _rebuild(database_url, settings)
+    assert result.differences == []
+    assert result.batches == hyp["seq"]
+
+
+def _some_batches(client: TestClient) -> tuple[list[str], list[str]]:
+    rng = random.Random(7)
+    nodes, links = _ids(client)
+    vid, auth = register(client)
+    for seq in range(1, 21):
+        body = random_batch(rng, seq, 10.0 * seq, links, nodes)
+        body["link_counts"].append(
+            {"link": links[0], "pedestrians": 2, "window_s": 5.0, "time": 10.0 * seq}
+        )
+        body["pickups"].append({"node": nodes[0], "time": 10.0 * seq})
+        assert _post(client, vid, auth, body).status_code == 200
+    return nodes, links
+
+
+def test_check_reports_tampering_and_rebuild_repairs_it(
+    client: TestClient,
+    database_url: str,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    nodes, links = _some_batches(client)
+    monkeypatch.setenv("HAILFLEET_DATABASE_URL", database_url)
+    assert cli.main(["db", "rebuild", "--check"]) == 0
+    assert "replayed 20 batches; 0 statistics differ" in capsys.readouterr().out
+    good = stored_totals(database_url)
+
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        conn.execute(
+            update(LinkStat)
+            .where(LinkStat.link_index == 0)
+            .values(pedestrians=LinkStat.pedestrians + 1)
+        )
+        conn.execute(
+            update(NodeStat)
+            .where(NodeStat.node_index == 0)
+            .values(customers=NodeStat.customers - 1)
+        )
+        conn.execute(update(HailCount).values(served=HailCount.served + 5))
+    tampered = stored_totals(database_url)
+    assert tampered != good
+
+    assert cli.main(["db", "rebuild", "--check"]) == 1
+    out = capsys.readouterr().out
+    assert f"link {links[0]}: stored" in out
+    assert f"node {nodes[0]}: stored" in out
+    assert "hail counters differ" in out
+    assert "3 statistics differ from the log" in out
+    assert stored_totals(database_url) == tampered  # --check changes nothing
+
+    assert cli.main(["db", "rebuild"]) == 0
+    assert "3 statistics were rewritten from the log" in capsys.readouterr().out
+    assert stored_totals(database_url) == good
+    assert cli.main(["db", "rebuild", "--check"]) == 0
+    assert "0 statistics differ" in capsys.readouterr().out
+
+    # A statistic row that disappeared is a difference too (ingest would silently skip it).
+    with engine.begin() as conn:
+        conn.execute(delete(LinkStat).where(LinkStat.link_index == 0))
+        conn.execute(delete(HailCount))
+    assert cli.main(["db", "rebuild", "--check"]) == 1
+    out = capsys.readouterr().out
+    assert f"link {links[0]}: missing" in out
+    assert cli.main(["db", "rebuild"]) == 0
+    capsys.readouterr()
+    assert stored_totals(database_url) == good
+    assert cli.main(["db", "rebuild", "--check"]) == 0
+    with engine.connect() as conn:
+        rows = conn.execute(select(LinkStat.link_index).order_by(LinkStat.link_index)).scalars()
+        assert list(rows) == list(range(len(links)))
+    engine.dispose()
+
+    # The repaired statistics keep accepting batches.
+    vid, auth = register(client, "after")
+    body = {
+        "seq": 1,
+        "event_time": 500.0,
+        "link_counts": [{"link": links[0], "pedestrians": 4, "window_s": 1.0, "time": 500.0}],
+    }
+    assert _post(client, vid, auth, body).status_code == 200
+    assert stored_totals(database_url).pedestrians[links[0]] == good.pedestrians[links[0]] + 4
+    assert cli.main(["db", "rebuild", "--check"]) == 0

@@ -1,0 +1,109 @@
+"""Migrations: an empty database goes to head, back to base, and to head again; on SQLite and
+PostgreSQL; and the migrated schema is exactly the ORM's."""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.migration import MigrationContext
+from sqlalchemy import create_engine, inspect, select, text
+from sqlalchemy.engine import make_url
+
+from app import migrate
+from app.models import Base, ServiceState
+from tests.conftest import PG_ENV, _admin_exec
+
+TABLES = set(Base.metadata.tables)
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def empty_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
+    """A new database with nothing in it."""
+    if request.param == "sqlite":
+        path = tmp_path / "empty.db"
+        assert not path.exists()
+        yield f"sqlite:///{path}"
+        return
+    base = os.environ.get(PG_ENV)
+    if not base:
+        pytest.skip(f"{PG_ENV} is not set")
+    name = f"hailfleet_migrate_{uuid.uuid4().hex[:12]}"
+    _admin_exec(base, f'CREATE DATABASE "{name}"')
+    try:
+        yield make_url(base).set(database=name).render_as_string(hide_password=False)
+    finally:
+        _admin_exec(base, f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def _tables(url: str) -> set[str]:
+    engine = create_engine(url)
+    try:
+        return set(inspect(engine).get_table_names())
+    finally:
+        engine.dispose()
+
+
+def _version(url: str) -> str | None:
+    engine = create_engine(url)
+    try:
+        with engine.connect() as conn:
+            return MigrationContext.configure(conn).get_current_revision()
+    finally:
+        engine.dispose()
+
+
+def _schema_differences(url: str) -> list[object]:
+    engine = create_engine(url)
+    try:
+        with engine.connect() as conn:
+            ctx = MigrationContext.configure(conn, opts={"compare_type": True})
+            return list(compare_metadata(ctx, Base.metadata))
+    finally:
+        engine.dispose()
+
+
+def test_upgrade_downgrade_upgrade(empty_url: str) -> None:
+    assert _tables(empty_url) == set()
+    migrate.upgrade(empty_url)
+    assert _tables(empty_url) == TABLES | {"alembic_version"}
+    assert _version(empty_url) == "0001"
+    engine = create_engine(empty_url)
+    with engine.connect() as conn:
+        # The first migration seeds the one service-state row.
+        assert conn.execute(select(ServiceState.id, ServiceState.clock)).all() == [(1, 0.0)]
+    engine.dispose()
+
+    migrate.downgrade(empty_url)
+    assert _tables(empty_url) == {"alembic_version"}
+    assert _version(empty_url) is None
+
+    migrate.upgrade(empty_url)
+    assert _tables(empty_url) == TABLES | {"alembic_version"}
+    assert _version(empty_url) == "0001"
+    # Upgrading a database at head is a no-op.
+    migrate.upgrade(empty_url)
+    assert _version(empty_url) == "0001"
+
+
+def test_migrated_schema_matches_the_models(empty_url: str) -> None:
+    migrate.upgrade(empty_url)
+    assert _schema_differences(empty_url) == []
+
+
+def test_the_cli_migrates(empty_url: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    from app import cli
+
+    monkeypatch.setenv("HAILFLEET_DATABASE_URL", empty_url)
+    assert cli.main(["db", "upgrade"]) == 0
+    assert _tables(empty_url) == TABLES | {"alembic_version"}
+    assert cli.main(["db", "downgrade"]) == 0
+    assert _tables(empty_url) == {"alembic_version"}
+    engine = create_engine(empty_url)
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT count(*) FROM alembic_version")).scalar_one() == 0
+    engine.dispose()
