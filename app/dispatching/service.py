@@ -130,25 +130,25 @@ class Dispatcher:
                 # Vehicles became available after the plan was made (e.g. the first ones to
                 # report): plan the horizon again for the larger fleet, once.
                 if self._reclaim(plan.id, plan.n_vehicles):
-                    try:
-                        self._compute(record, net, horizon)
-                    except BaseException:
-                        self._release(record.id, horizon)
-                        raise
+                    self._compute_claimed(record, net, horizon)
                 continue
             if plan is None:
                 if self._claim(record.id, horizon):
-                    try:
-                        self._compute(record, net, horizon)
-                    except BaseException:
-                        self._release(record.id, horizon)
-                        raise
+                    self._compute_claimed(record, net, horizon)
                     continue
             elif time.monotonic() > deadline:
                 # The claimer died mid-computation: take over.
                 self._compute(record, net, horizon)
                 continue
             time.sleep(0.01)
+
+    def _compute_claimed(self, record: NetworkRecord, net: Network, horizon: int) -> None:
+        """Compute a plan this worker has claimed; give the claim up if that fails."""
+        try:
+            self._compute(record, net, horizon)
+        except BaseException:
+            self._release(record.id, horizon)
+            raise
 
     def _claim(self, network_id: int, horizon: int) -> bool:
         s = self.runtime.settings
