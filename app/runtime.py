@@ -23,6 +23,7 @@ class NetworkCache:
     def __init__(self, route_links: int) -> None:
         self._route_links = route_links
         self._built: dict[int, Network] = {}
+        self._records: dict[int, NetworkRecord] = {}
         self._lock = threading.Lock()
 
     def get(self, record: NetworkRecord) -> Network:
@@ -35,8 +36,19 @@ class NetworkCache:
             return net
 
     def current(self, session: Session) -> tuple[NetworkRecord, Network]:
-        """The current network record and its engine network."""
-        record = session.scalars(select(NetworkRecord).where(NetworkRecord.current)).one()
+        """The current network record and its engine network.
+
+        Only the current record's id is read on every call; the record itself (with its JSON)
+        is loaded once per id and kept, detached: records never change once written.
+        """
+        record_id = session.scalars(select(NetworkRecord.id).where(NetworkRecord.current)).one()
+        with self._lock:
+            record = self._records.get(record_id)
+        if record is None:
+            record = session.get_one(NetworkRecord, record_id)
+            session.expunge(record)
+            with self._lock:
+                self._records[record_id] = record
         return record, self.get(record)
 
 
