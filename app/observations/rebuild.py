@@ -25,6 +25,53 @@ class Rebuild:
     differences: list[str] = field(default_factory=list)
 
 
+def _reconcile(
+    session: Session,
+    out: Rebuild,
+    network_id: int,
+    model: type[LinkStat] | type[NodeStat],
+    kind: str,
+    ids: tuple[str, ...],
+    columns: tuple[str, str],
+    expected: dict[int, tuple[int, int]],
+    *,
+    fix: bool,
+) -> None:
+    """Compare one table's rows of a network with what the log implies (and repair them).
+
+    A missing row is a difference too: ingest's ``x = x + d`` would skip it silently.
+    """
+    index_column = f"{kind}_index"
+    seen: set[int] = set()
+    rows = session.scalars(select(model).where(model.network_id == network_id))
+    for row in rows:
+        i = getattr(row, index_column)
+        if i not in expected:
+            out.differences.append(f"network {network_id}: stored {kind} index {i} is unknown")
+            if fix:
+                session.delete(row)
+            continue
+        seen.add(i)
+        stored = tuple(getattr(row, c) for c in columns)
+        if stored != expected[i]:
+            out.differences.append(
+                f"network {network_id} {kind} {ids[i]}: stored {stored}, log {expected[i]}"
+            )
+            if fix:
+                for c, v in zip(columns, expected[i], strict=True):
+                    setattr(row, c, v)
+    for i in sorted(set(expected) - seen):
+        out.differences.append(f"network {network_id} {kind} {ids[i]}: missing, log {expected[i]}")
+        if fix:
+            session.add(
+                model(
+                    network_id=network_id,
+                    **{index_column: i},
+                    **dict(zip(columns, expected[i], strict=True)),
+                )
+            )
+
+
 def rebuild(session: Session, horizon_s: float, route_links: int, *, fix: bool) -> Rebuild:
     """Replay the log in order; report (and with `fix`, overwrite) differing statistics."""
     out = Rebuild()
@@ -45,59 +92,28 @@ def rebuild(session: Session, horizon_s: float, route_links: int, *, fix: bool) 
             non.update(d.node_non_customers)
             hails.update(d.hails)
             out.batches += 1
-        seen_links: set[int] = set()
-        for row in session.scalars(select(LinkStat).where(LinkStat.network_id == record.id)):
-            i = row.link_index
-            if not 0 <= i < net.n_links:
-                out.differences.append(f"network {record.id}: stored link index {i} is unknown")
-                if fix:
-                    session.delete(row)
-                continue
-            seen_links.add(i)
-            if (row.pedestrians, row.window_us) != (ped[i], win[i]):
-                out.differences.append(
-                    f"network {record.id} link {net.link_ids[i]}: stored "
-                    f"({row.pedestrians}, {row.window_us} us), log ({ped[i]}, {win[i]} us)"
-                )
-                if fix:
-                    row.pedestrians, row.window_us = ped[i], win[i]
-        # A missing row is a difference too: ingest's ``x = x + d`` would skip it silently.
-        for i in sorted(set(range(net.n_links)) - seen_links):
-            out.differences.append(
-                f"network {record.id} link {net.link_ids[i]}: missing, log ({ped[i]}, {win[i]} us)"
-            )
-            if fix:
-                session.add(
-                    LinkStat(
-                        network_id=record.id, link_index=i, pedestrians=ped[i], window_us=win[i]
-                    )
-                )
-        seen_nodes: set[int] = set()
-        for node in session.scalars(select(NodeStat).where(NodeStat.network_id == record.id)):
-            i = node.node_index
-            if not 0 <= i < net.n_nodes:
-                out.differences.append(f"network {record.id}: stored node index {i} is unknown")
-                if fix:
-                    session.delete(node)
-                continue
-            seen_nodes.add(i)
-            if (node.customers, node.non_customers) != (cus[i], non[i]):
-                out.differences.append(
-                    f"network {record.id} node {net.node_ids[i]}: stored "
-                    f"({node.customers}, {node.non_customers}), log ({cus[i]}, {non[i]})"
-                )
-                if fix:
-                    node.customers, node.non_customers = cus[i], non[i]
-        for i in sorted(set(range(net.n_nodes)) - seen_nodes):
-            out.differences.append(
-                f"network {record.id} node {net.node_ids[i]}: missing, log ({cus[i]}, {non[i]})"
-            )
-            if fix:
-                session.add(
-                    NodeStat(
-                        network_id=record.id, node_index=i, customers=cus[i], non_customers=non[i]
-                    )
-                )
+        _reconcile(
+            session,
+            out,
+            record.id,
+            LinkStat,
+            "link",
+            net.link_ids,
+            ("pedestrians", "window_us"),
+            {i: (ped[i], win[i]) for i in range(net.n_links)},
+            fix=fix,
+        )
+        _reconcile(
+            session,
+            out,
+            record.id,
+            NodeStat,
+            "node",
+            net.node_ids,
+            ("customers", "non_customers"),
+            {i: (cus[i], non[i]) for i in range(net.n_nodes)},
+            fix=fix,
+        )
         stored = {
             (h.node_index, h.horizon): h.served
             for h in session.scalars(select(HailCount).where(HailCount.network_id == record.id))
