@@ -20,7 +20,7 @@ from app.engine import (
     random_city_network,
 )
 
-__all__ = ["main"]
+__all__ = ["main", "run"]
 
 
 def _forecast(args: argparse.Namespace) -> int:
@@ -226,16 +226,20 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``hailfleet`` command line; returns the exit status."""
-    parser = _parser()
+def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
+    """Parse `argv` and run the chosen command; bad input is exit status 2 with a message."""
     args = parser.parse_args(argv)
     try:
         status: int = args.func(args)
     except (ValueError, OSError) as exc:
-        print(f"hailfleet: error: {exc}", file=sys.stderr)
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     return status
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``hailfleet`` command line; returns the exit status."""
+    return run(_parser(), argv)
 
 
 if __name__ == "__main__":

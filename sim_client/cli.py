@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.cli import run
 from app.engine import random_city_network
 
 __all__ = ["main"]
@@ -41,13 +42,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``hailfleet-sim`` command line; returns the exit status."""
-    args = _parser().parse_args(argv)
-    try:
-        status: int = args.func(args)
-    except (ValueError, OSError) as exc:
-        print(f"hailfleet-sim: error: {exc}", file=sys.stderr)
-        return 2
-    return status
+    return run(_parser(), argv)
 
 
 if __name__ == "__main__":
