@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,6 +28,27 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load(args: argparse.Namespace) -> int:
+    from sim_client.load import run_load
+
+    token = args.admin_token or os.environ.get("HAILFLEET_ADMIN_TOKEN")
+    if not token:
+        raise ValueError("--admin-token (or HAILFLEET_ADMIN_TOKEN) is required to register")
+    summary = run_load(
+        args.url,
+        vehicles=args.vehicles,
+        duration_s=args.duration,
+        admin_token=token,
+        rng=np.random.default_rng(args.seed),
+        rate_hz=args.rate,
+        fetch_rate_hz=args.fetch_rate,
+        max_requests=args.max_requests,
+        timeout=args.timeout,
+    )
+    print(summary.format())
+    return 1 if summary.error_count else 0
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hailfleet-sim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -37,6 +59,23 @@ def _parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=0)
     gen.add_argument("-o", "--output", default="-", help="file, or - for stdout")
     gen.set_defaults(func=_generate)
+
+    load = sub.add_parser(
+        "load",
+        help="many shuttles at once against a loopback service (exit 1 if any request failed)",
+    )
+    load.add_argument("--url", default="http://127.0.0.1:8000", help="loopback hosts only")
+    load.add_argument("--vehicles", type=int, default=200)
+    load.add_argument("--duration", type=float, default=120.0, help="seconds of wall time")
+    load.add_argument("--admin-token", default=None, help="default: $HAILFLEET_ADMIN_TOKEN")
+    load.add_argument("--rate", type=float, default=1.0, help="batches/s per vehicle")
+    load.add_argument(
+        "--fetch-rate", type=float, default=0.5, help="assignment reads/s per vehicle"
+    )
+    load.add_argument("--max-requests", type=int, default=100_000)
+    load.add_argument("--timeout", type=float, default=30.0, help="seconds per request")
+    load.add_argument("--seed", type=int, default=0)
+    load.set_defaults(func=_load)
     return parser
 
 
