@@ -13,6 +13,7 @@ import numpy as np
 
 from app.cli import run
 from app.engine import random_city_network
+from sim_client.experiments.paper import add_subcommand as add_experiment_subcommand
 
 __all__ = ["main"]
 
@@ -76,6 +77,8 @@ def _parser() -> argparse.ArgumentParser:
     load.add_argument("--timeout", type=float, default=30.0, help="seconds per request")
     load.add_argument("--seed", type=int, default=0)
     load.set_defaults(func=_load)
+
+    add_experiment_subcommand(sub)
     return parser
 
 

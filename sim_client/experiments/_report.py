@@ -1,0 +1,294 @@
+"""``report.md``: the reproduction's numbers side by side with the paper's, from results only.
+
+Every statement is computed from the ``results.json`` document; where this reproduction ranks
+planners differently from the paper, the report says so under "Differences from the paper".
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["write_report"]
+
+# Chance-constrained (eta 0.9) against sensing and expected value, section Ride Hailing.
+PAPER_CLAIMS = {
+    ("sensing", "served_fraction"): 0.73,
+    ("expected_value", "served_fraction"): 0.04,
+    ("sensing", "max_cost"): -0.30,
+    ("expected_value", "max_cost"): -0.07,
+}
+_NAMES = {
+    "sensing": "sensing",
+    "expected_value": "expected value",
+    "chance_constrained": "chance-constrained",
+    "oracle": "oracle",
+    "stationary_counter": "stationary counter",
+}
+
+
+@dataclass(frozen=True)
+class _Claim:
+    text: str
+    holds: bool | None
+    detail: str
+
+
+def _f(x: Any, digits: int = 3) -> str:
+    return "n/a" if x is None else f"{float(x):.{digits}g}"
+
+
+def _pct(x: Any) -> str:
+    return "n/a" if x is None else f"{100.0 * float(x):+.1f}%"
+
+
+def _ms(stat: Mapping[str, Any]) -> str:
+    return f"{_f(stat['mean'])} ± {_f(stat['std'])}"
+
+
+def _verdict(claim: _Claim) -> str:
+    return {True: "agrees", False: "**DIFFERS**", None: "not measurable"}[claim.holds]
+
+
+def _noise(p: Mapping[str, Any]) -> str:
+    if p.get("diff_mean") is None or p.get("diff_se") is None:
+        return "n/a"
+    d, se = float(p["diff_mean"]), float(p["diff_se"])
+    tag = "" if se == 0.0 or abs(d) > 2.0 * se else " (within 2 SE: not resolved)"
+    return f"{d:+.3g} ± {2.0 * se:.2g}{tag}"
+
+
+def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Claim]) -> None:
+    ride = results["ride_hailing"]
+    comp = results["comparisons"]
+    eta = comp["eta"]
+    lines += [
+        "## Ride hailing (figure cc_eta.png)",
+        "",
+        f"Mean ± std over {results['config']['runs']} runs; every planner faced the same "
+        "pedestrians in each run.",
+        "",
+        "| planner | fraction served | maximum horizon cost |",
+        "| --- | --- | --- |",
+    ]
+    for name in ("sensing", "expected_value", "oracle"):
+        r = ride[name]
+        lines.append(f"| {_NAMES[name]} | {_ms(r['served_fraction'])} | {_ms(r['max_cost'])} |")
+    for key, r in ride["chance_constrained"].items():
+        lines.append(
+            f"| chance-constrained, eta {key} | {_ms(r['served_fraction'])} | "
+            f"{_ms(r['max_cost'])} |"
+        )
+    lines += [
+        "",
+        f"### Chance-constrained at eta {eta:g} against the paper",
+        "",
+        "Relative change of the mean; the paired difference (same runs) is shown ± 2 standard "
+        "errors.",
+        "",
+        "| comparison | paper | this reproduction | paired difference | verdict |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for (other, metric), paper in PAPER_CLAIMS.items():
+        p = comp[f"chance_constrained_vs_{other}"][metric]
+        rel = p["relative"]
+        holds = None if rel is None else (rel > 0.0) == (paper > 0.0) and rel != 0.0
+        what = "served" if metric == "served_fraction" else "max cost"
+        text = f"{what} vs {_NAMES[other]}"
+        verb = "serves more customers" if paper > 0 else "has a lower maximum cost"
+        claim = _Claim(
+            f"chance-constrained (eta {eta:g}) {verb} than {_NAMES[other]}",
+            holds,
+            f"{_pct(rel)} (paper {_pct(paper)})",
+        )
+        claims.append(claim)
+        lines.append(f"| {text} | {_pct(paper)} | {_pct(rel)} | {_noise(p)} | {_verdict(claim)} |")
+    lines.append("")
+
+    cc = ride["chance_constrained"]
+    served = {k: v["served_fraction"]["mean"] for k, v in cc.items()}
+    if all(v is not None for v in served.values()) and len(served) > 1:
+        best = max(served, key=lambda k: float(served[k]))
+        claims.append(
+            _Claim(
+                "eta 0.9 serves the most customers among the chance-constrained etas",
+                best == "0.9" if "0.9" in served else None,
+                f"best eta here: {best}",
+            )
+        )
+    oracle = ride["oracle"]["served_fraction"]["mean"]
+    others = [ride[n]["served_fraction"]["mean"] for n in ("sensing", "expected_value")]
+    others += list(served.values())
+    if oracle is not None and all(v is not None for v in others):
+        claims.append(
+            _Claim(
+                "the oracle serves the most customers (an upper bound)",
+                float(oracle) >= max(float(v) for v in others),
+                f"oracle {_f(oracle)}, best other {_f(max(float(v) for v in others))}",
+            )
+        )
+
+
+def _at(times: Sequence[float], values: Sequence[Any], t: float) -> Any:
+    best = min(range(len(times)), key=lambda i: abs(float(times[i]) - t))
+    return values[best]
+
+
+def _estimation(results: Mapping[str, Any], lines: list[str], claims: list[_Claim]) -> None:
+    est = results["estimation"]
+    lines += [
+        "## Estimation (figure rate_convergence.png)",
+        "",
+        "Mean squared error between true and estimated customer arrival rates, mean over runs.",
+        "",
+        "| strategy | MSE at 10 min | MSE at end |",
+        "| --- | --- | --- |",
+    ]
+    final: dict[str, float | None] = {}
+    for name, e in est.items():
+        times, mse = e["times_s"], e["mse_mean"]
+        if not times:
+            final[name] = None
+            lines.append(f"| {_NAMES[name]} | n/a | n/a |")
+            continue
+        final[name] = mse[-1]
+        lines.append(f"| {_NAMES[name]} | {_f(_at(times, mse, 600.0))} | {_f(mse[-1])} |")
+    lines.append("")
+
+    def value(name: str) -> float | None:
+        v = final.get(name)
+        return None if v is None else float(v)
+
+    s, ev, cc, st = (
+        value(n) for n in ("sensing", "expected_value", "chance_constrained", "stationary_counter")
+    )
+    if None not in (s, ev, cc):
+        assert s is not None and ev is not None and cc is not None
+        claims.append(
+            _Claim(
+                "sensing ends with a higher estimation error than expected value and "
+                "chance-constrained",
+                s > ev and s > cc,
+                f"final MSE sensing {_f(s)}, expected value {_f(ev)}, chance-constrained {_f(cc)}",
+            )
+        )
+    planners = [value(n) for n in ("sensing", "expected_value", "chance_constrained", "oracle")]
+    if st is not None and all(v is not None for v in planners):
+        low = min(float(v) for v in planners if v is not None)
+        claims.append(
+            _Claim(
+                "the stationary counter has the lowest final estimation error",
+                st <= low,
+                f"stationary counter {_f(st)}, best planner {_f(low)}",
+            )
+        )
+
+
+def _planner_comparison(results: Mapping[str, Any], lines: list[str], claims: list[_Claim]) -> None:
+    pc = results["planner_comparison"]
+    ev, cc = pc["expected_value"], pc["chance_constrained"]
+    lines += [
+        "## Planner comparison (figure cc_vs_ev.png)",
+        "",
+        f"{pc['n_nodes']} nodes, negative-binomial arrivals with mean {pc['mean']:g} per node "
+        f"per 5-minute horizon (1 ped/min), no fleet limit, eta {pc['eta']:g}, "
+        f"{pc['n_samples']} sampled arrival vectors per standard deviation (mean ± std over "
+        "samples). Node cost C_n = (c_n - v_n)^2.",
+        "",
+        "| std | vehicles/node EV | vehicles/node CC | mean cost EV | mean cost CC | "
+        "max cost EV | max cost CC |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    n = len(pc["std"])
+    for i in range(n):
+        lines.append(
+            f"| {pc['std'][i]:.3g} | {ev['vehicles_per_node'][i]} | "
+            f"{cc['vehicles_per_node'][i]} | {_f(ev['mean_cost'][i])} ± "
+            f"{_f(ev['mean_cost_std'][i])} | {_f(cc['mean_cost'][i])} ± "
+            f"{_f(cc['mean_cost_std'][i])} | {_f(ev['max_cost'][i])} ± "
+            f"{_f(ev['max_cost_std'][i])} | {_f(cc['max_cost'][i])} ± "
+            f"{_f(cc['max_cost_std'][i])} |"
+        )
+    lines.append("")
+    differ = [i for i in range(n) if ev["vehicles_per_node"][i] != cc["vehicles_per_node"][i]]
+    mean_ok = all(ev["mean_cost"][i] <= cc["mean_cost"][i] for i in differ)
+    max_ok = all(cc["max_cost"][i] <= ev["max_cost"][i] for i in differ)
+    same = n - len(differ)
+    note = f" ({same} std value(s) where both plans coincide are excluded)" if same else ""
+    claims.append(
+        _Claim(
+            "expected value has the lower mean cost",
+            mean_ok if differ else None,
+            f"holds at {sum(ev['mean_cost'][i] <= cc['mean_cost'][i] for i in differ)} of "
+            f"{len(differ)} std values{note}",
+        )
+    )
+    claims.append(
+        _Claim(
+            "chance-constrained has the lower maximum cost",
+            max_ok if differ else None,
+            f"holds at {sum(cc['max_cost'][i] <= ev['max_cost'][i] for i in differ)} of "
+            f"{len(differ)} std values{note}",
+        )
+    )
+
+
+def write_report(results: Mapping[str, Any], path: Path, *, figures: Sequence[str] = ()) -> Path:
+    """Write ``report.md`` for a ``results.json`` document.
+
+    Parameters
+    ----------
+    results : mapping
+        As :func:`sim_client.experiments.paper.run_paper` returns (NaN already replaced by
+        ``None``).
+    path : Path
+        File to write.
+    figures : sequence of str, optional
+        Figure file names (relative to the report) to embed.
+
+    Returns
+    -------
+    Path
+        `path`.
+    """
+    cfg = results["config"]
+    lines = [
+        "# Reproduction of the paper's experiments",
+        "",
+        "Miller & How, *Ride Hailing Fleet Management*, section Experiments and Planner "
+        "Comparison. Generated by `hailfleet-sim experiment paper` from `results.json`.",
+        "",
+        f"Configuration: experiments {', '.join(cfg['experiments'])}; runs {cfg['runs']}; "
+        f"seed {cfg['seed']}; scenario {cfg['scenario']} (seed {cfg['scenario_seed']}); "
+        f"planner-comparison samples {cfg['samples']}. Standard deviations are population "
+        "standard deviations (ddof 0).",
+        "",
+    ]
+    claims: list[_Claim] = []
+    if "ride_hailing" in results:
+        _ride_hailing(results, lines, claims)
+    if "estimation" in results:
+        _estimation(results, lines, claims)
+    if "planner_comparison" in results:
+        _planner_comparison(results, lines, claims)
+    if figures:
+        lines += ["## Figures", ""] + [f"![{Path(f).stem}]({f})" for f in figures] + [""]
+    lines += ["## The paper's rankings, checked", "", "| paper's claim | here | verdict |"]
+    lines.append("| --- | --- | --- |")
+    lines += [f"| {c.text} | {c.detail} | {_verdict(c)} |" for c in claims]
+    lines += ["", "## Differences from the paper", ""]
+    differ = [c for c in claims if c.holds is False]
+    if differ:
+        lines.append(
+            "This reproduction does NOT rank the planners as the paper does on the following "
+            "points. Nothing was tuned toward the paper's answer; these are the measured results."
+        )
+        lines.append("")
+        lines += [f"- Paper: {c.text}. Here: {c.detail}." for c in differ]
+    else:
+        lines.append("None: every ranking checked above matches the paper.")
+    lines.append("")
+    path.write_text("\n".join(lines))
+    return path

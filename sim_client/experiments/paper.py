@@ -1,0 +1,596 @@
+"""``hailfleet-sim experiment paper``: the paper's three experiments, end to end.
+
+1. Estimation (figure rate_convergence): the mean squared error between true and estimated
+   customer arrival rates over the hour for the sensing, expected-value, chance-constrained
+   (eta 0.9) and oracle planners, and the stationary counter.
+2. Ride hailing (figure cc_eta): fraction of customers served and the maximum horizon cost,
+   mean and standard deviation over runs, for sensing, expected value, oracle and
+   chance-constrained at each eta.
+3. Planner comparison (figure cc_vs_ev): see :mod:`sim_client.experiments._planner_comparison`.
+
+Experiments 1 and 2 share their episodes: one episode is one (planner, eta, run index) on the
+simulated campus.  Seeds come from ``numpy.random.SeedSequence(seed)``: its first child seeds
+the planner comparison, its second is spawned into one child per run index, and every planner
+of a run index gets that same child, so the planners face the same pedestrians.  Episodes fan
+out with joblib (loky processes, or a Dask cluster through joblib's ``dask`` backend); results
+come back in submission order, so the output does not depend on the backend or job count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import math
+import os
+import sys
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from sim_client.experiments._planner_comparison import DEFAULT_STDS, planner_comparison
+
+__all__ = [
+    "ETAS",
+    "EXPERIMENTS",
+    "EpisodeFn",
+    "EpisodeSpec",
+    "PaperConfig",
+    "add_subcommand",
+    "episode_specs",
+    "run_episode",
+    "run_paper",
+    "write_outputs",
+]
+
+EXPERIMENTS: Final[tuple[str, ...]] = ("estimation", "ride_hailing", "planner_comparison")
+ETAS: Final[tuple[float, ...]] = (0.1, 0.3, 0.5, 0.7, 0.9, 0.99)
+ESTIMATION_STRATEGIES: Final[tuple[str, ...]] = (
+    "sensing",
+    "expected_value",
+    "chance_constrained",
+    "oracle",
+    "stationary_counter",
+)
+_BASELINES: Final[tuple[str, ...]] = ("sensing", "expected_value", "oracle")
+_SCENARIOS: Final[tuple[str, ...]] = ("paper-campus",)
+_EPISODE_KEYS: Final[tuple[str, ...]] = (
+    "served_fraction",
+    "max_cost",
+    "mse_times_s",
+    "mse",
+    "stationary_mse",
+)
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One simulated hour: a planner (and its eta) on run `run`'s pedestrians.
+
+    Attributes
+    ----------
+    planner : str
+        ``"sensing"``, ``"expected_value"``, ``"chance_constrained"`` or ``"oracle"``.
+    eta : float or None
+        Risk threshold, for the chance-constrained planner only.
+    run : int
+        Run index; every planner of one run index gets the same `seed`.
+    seed : numpy.random.SeedSequence
+        Seeds the world's generator.
+    scenario : str
+        Scenario name.
+    scenario_seed : int
+        Seed of the scenario (network and routes), the same for every episode.
+    """
+
+    planner: str
+    eta: float | None
+    run: int
+    seed: np.random.SeedSequence
+    scenario: str = "paper-campus"
+    scenario_seed: int = 0
+
+
+EpisodeFn = Callable[[EpisodeSpec], Mapping[str, Any]]
+
+
+@dataclass(frozen=True, kw_only=True)
+class PaperConfig:
+    """What to run.
+
+    Attributes
+    ----------
+    runs : int
+        Runs (pedestrian draws) per planner, ``>= 1``.
+    seed : int
+        Root seed, ``>= 0``.
+    experiments : tuple of str
+        A non-empty subset of :data:`EXPERIMENTS`.
+    scenario : str
+        Scenario of the episodes (``"paper-campus"``).
+    scenario_seed : int
+        Seed of the scenario's network and routes: one campus for all runs, as in the paper.
+    etas : tuple of float
+        Chance-constrained risk thresholds of the ride-hailing experiment.
+    estimation_eta : float
+        The chance-constrained planner's eta in the estimation experiment.
+    samples : int
+        Sampled arrival vectors per standard deviation in the planner comparison.
+    stds : tuple of float
+        Standard deviations of the planner comparison.
+    """
+
+    runs: int = 100
+    seed: int = 0
+    experiments: tuple[str, ...] = EXPERIMENTS
+    scenario: str = "paper-campus"
+    scenario_seed: int = 0
+    etas: tuple[float, ...] = ETAS
+    estimation_eta: float = 0.9
+    samples: int = 1000
+    stds: tuple[float, ...] = field(default=DEFAULT_STDS)
+
+    def __post_init__(self) -> None:
+        for name in ("runs", "samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        for name in ("seed", "scenario_seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+        if not self.experiments or any(e not in EXPERIMENTS for e in self.experiments):
+            raise ValueError(
+                f"experiments must be a non-empty subset of {EXPERIMENTS}, got {self.experiments}"
+            )
+        if len(set(self.experiments)) != len(self.experiments):
+            raise ValueError(f"experiments must not repeat, got {self.experiments}")
+        if self.scenario not in _SCENARIOS:
+            raise ValueError(f"scenario must be one of {_SCENARIOS}, got {self.scenario!r}")
+        etas = (*self.etas, self.estimation_eta)
+        if not self.etas or not all(isinstance(e, float) and 0.0 < e < 1.0 for e in etas):
+            raise ValueError(f"etas and estimation_eta must be floats in (0, 1), got {etas}")
+        if len({_eta_key(e) for e in self.etas}) != len(self.etas):
+            raise ValueError(f"etas must be distinct, got {self.etas}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``config`` block of ``results.json``."""
+        return {
+            "runs": self.runs,
+            "seed": self.seed,
+            "experiments": list(self.experiments),
+            "scenario": self.scenario,
+            "scenario_seed": self.scenario_seed,
+            "etas": list(self.etas),
+            "estimation_eta": self.estimation_eta,
+            "samples": self.samples,
+            "stds": list(self.stds),
+        }
+
+
+def _eta_key(eta: float) -> str:
+    return f"{eta:g}"
+
+
+def _planner_configs(config: PaperConfig) -> list[tuple[str, float | None]]:
+    wanted: list[tuple[str, float | None]] = []
+    if "ride_hailing" in config.experiments:
+        wanted += [(p, None) for p in _BASELINES]
+        wanted += [("chance_constrained", e) for e in config.etas]
+    if "estimation" in config.experiments:
+        wanted += [
+            ("sensing", None),
+            ("expected_value", None),
+            ("chance_constrained", config.estimation_eta),
+            ("oracle", None),
+        ]
+    seen: set[tuple[str, str]] = set()
+    unique = []
+    for planner, eta in wanted:
+        key = (planner, "" if eta is None else _eta_key(eta))
+        if key not in seen:
+            seen.add(key)
+            unique.append((planner, eta))
+    return unique
+
+
+def episode_specs(config: PaperConfig) -> list[EpisodeSpec]:
+    """Every episode the configured experiments need, in a fixed order.
+
+    Parameters
+    ----------
+    config : PaperConfig
+        What to run.
+
+    Returns
+    -------
+    list of EpisodeSpec
+        Grouped by planner configuration, then run index; empty if only the planner
+        comparison is configured.
+
+    Examples
+    --------
+    >>> specs = episode_specs(PaperConfig(runs=2, experiments=("estimation",)))
+    >>> [(s.planner, s.run) for s in specs][:3]
+    [('sensing', 0), ('sensing', 1), ('expected_value', 0)]
+    >>> specs[0].seed.spawn_key == specs[2].seed.spawn_key != specs[1].seed.spawn_key
+    True
+    """
+    configs = _planner_configs(config)
+    if not configs:
+        return []
+    run_seeds = np.random.SeedSequence(config.seed).spawn(2)[1].spawn(config.runs)
+    return [
+        EpisodeSpec(
+            planner=planner,
+            eta=eta,
+            run=run,
+            seed=run_seeds[run],
+            scenario=config.scenario,
+            scenario_seed=config.scenario_seed,
+        )
+        for planner, eta in configs
+        for run in range(config.runs)
+    ]
+
+
+def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
+    """Simulate one episode in process and summarise it.
+
+    Parameters
+    ----------
+    spec : EpisodeSpec
+        Which planner, eta and pedestrians.
+
+    Returns
+    -------
+    dict
+        ``served_fraction``, ``max_cost``, ``customers``, ``served``, ``mse_times_s``,
+        ``mse`` and ``stationary_mse`` of the episode's :class:`EpisodeResult`.
+    """
+    from sim_client.transports.inprocess import InProcessTransport
+    from sim_client.world import World, paper_campus_scenario
+
+    scenario = paper_campus_scenario(seed=spec.scenario_seed)
+    world = World(scenario, rng=np.random.default_rng(spec.seed))
+    transport = InProcessTransport(
+        scenario.network_data,
+        planner=spec.planner,
+        eta=0.9 if spec.eta is None else spec.eta,
+        horizon_s=scenario.horizon_s,
+        route_links=scenario.route_links,
+        true_counts=world.true_customer_counts if spec.planner == "oracle" else None,
+    )
+    try:
+        result = world.run(transport)
+    finally:
+        transport.close()
+    return {
+        "served_fraction": float(result.served_fraction),
+        "max_cost": float(result.max_cost),
+        "customers": int(result.customers),
+        "served": int(result.served),
+        "mse_times_s": [float(t) for t in result.mse_times_s],
+        "mse": [float(x) for x in result.mse],
+        "stationary_mse": [float(x) for x in result.stationary_mse],
+    }
+
+
+def _check_jobs(n_jobs: int, backend: str, scheduler: str | None) -> None:
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1:
+        raise ValueError(f"n_jobs must be a positive integer, got {n_jobs!r}")
+    if backend not in ("loky", "dask"):
+        raise ValueError(f"backend must be 'loky' or 'dask', got {backend!r}")
+    if backend == "dask" and not scheduler:
+        raise ValueError("scheduler (a Dask scheduler address) is required with backend 'dask'")
+    if backend == "loky" and scheduler:
+        raise ValueError("scheduler is only used with backend 'dask'")
+
+
+def _run_episodes(
+    specs: Sequence[EpisodeSpec],
+    episode_fn: EpisodeFn,
+    *,
+    n_jobs: int,
+    backend: str,
+    scheduler: str | None,
+    progress: bool,
+) -> list[Mapping[str, Any]]:
+    import joblib
+    from rich.console import Console
+    from rich.progress import Progress
+
+    client = None
+    if backend == "dask":
+        from dask.distributed import Client
+
+        client = Client(scheduler)  # type: ignore[no-untyped-call]
+    out: list[Mapping[str, Any]] = []
+    try:
+        with (
+            joblib.parallel_config(backend=backend, n_jobs=n_jobs),
+            Progress(console=Console(stderr=True), disable=not progress) as bar,
+        ):
+            task = bar.add_task("episodes", total=len(specs))
+            results: Iterable[Mapping[str, Any]] = joblib.Parallel(return_as="generator")(
+                joblib.delayed(episode_fn)(spec) for spec in specs
+            )
+            for result in results:
+                out.append(result)
+                bar.advance(task)
+    finally:
+        if client is not None:
+            client.close()  # type: ignore[no-untyped-call]
+    return out
+
+
+def _stats(values: Sequence[float]) -> dict[str, Any]:
+    arr = np.asarray(values, dtype=np.float64)
+    ok = arr[np.isfinite(arr)]
+    if ok.size == 0:
+        return {"mean": None, "std": None, "n": 0}
+    return {"mean": float(ok.mean()), "std": float(ok.std()), "n": int(ok.size)}
+
+
+def _paired(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
+    """``a`` relative to ``b`` over paired runs: relative change of the means, paired diff."""
+    x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    if x.size == 0:
+        return {"relative": None, "diff_mean": None, "diff_se": None, "n": 0}
+    d = x - y
+    se = float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else None
+    mean_b = float(y.mean())
+    return {
+        "relative": float(x.mean()) / mean_b - 1.0 if mean_b != 0.0 else None,
+        "diff_mean": float(d.mean()),
+        "diff_se": se,
+        "n": int(d.size),
+    }
+
+
+def _check_episode(result: Mapping[str, Any], spec: EpisodeSpec) -> None:
+    missing = [k for k in _EPISODE_KEYS if k not in result]
+    if missing:
+        raise ValueError(f"episode {spec.planner}/{spec.eta}/{spec.run} lacks keys {missing}")
+
+
+def _aggregate(
+    config: PaperConfig, specs: Sequence[EpisodeSpec], episodes: Sequence[Mapping[str, Any]]
+) -> dict[str, Any]:
+    by_config: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for spec, result in zip(specs, episodes, strict=True):
+        _check_episode(result, spec)
+        key = (spec.planner, "" if spec.eta is None else _eta_key(spec.eta))
+        by_config.setdefault(key, []).append(result)
+
+    def metric(planner: str, eta: float | None, name: str) -> list[float]:
+        key = (planner, "" if eta is None else _eta_key(eta))
+        return [float(r[name]) for r in by_config[key]]
+
+    def summary(planner: str, eta: float | None) -> dict[str, Any]:
+        return {m: _stats(metric(planner, eta, m)) for m in ("served_fraction", "max_cost")}
+
+    out: dict[str, Any] = {}
+    if "ride_hailing" in config.experiments:
+        ride: dict[str, Any] = {p: summary(p, None) for p in _BASELINES}
+        ride["chance_constrained"] = {
+            _eta_key(e): summary("chance_constrained", e) for e in config.etas
+        }
+        out["ride_hailing"] = ride
+        ref = 0.9 if any(_eta_key(e) == "0.9" for e in config.etas) else config.etas[-1]
+        comparisons: dict[str, Any] = {"eta": ref}
+        for other in ("sensing", "expected_value"):
+            comparisons[f"chance_constrained_vs_{other}"] = {
+                m: _paired(metric("chance_constrained", ref, m), metric(other, None, m))
+                for m in ("served_fraction", "max_cost")
+            }
+        out["comparisons"] = comparisons
+    if "estimation" in config.experiments:
+        strategies = {
+            "sensing": ("sensing", None),
+            "expected_value": ("expected_value", None),
+            "chance_constrained": ("chance_constrained", config.estimation_eta),
+            "oracle": ("oracle", None),
+        }
+        estimation: dict[str, Any] = {}
+        stationary: list[Sequence[float]] = []
+        times: list[float] | None = None
+        for name, (planner, eta) in strategies.items():
+            rows = by_config[(planner, "" if eta is None else _eta_key(eta))]
+            for r in rows:
+                t = [float(x) for x in r["mse_times_s"]]
+                if times is None:
+                    times = t
+                if t != times or len(r["mse"]) != len(t) or len(r["stationary_mse"]) != len(t):
+                    raise ValueError("episodes must share one MSE time grid (mse_times_s)")
+                stationary.append(r["stationary_mse"])
+            mse = np.asarray([r["mse"] for r in rows], dtype=np.float64)
+            estimation[name] = {
+                "times_s": times,
+                "mse_mean": mse.mean(axis=0).tolist(),
+                "mse_std": mse.std(axis=0).tolist(),
+            }
+            if planner == "chance_constrained":
+                estimation[name]["eta"] = eta
+        # The counter watches the pedestrians only, so every episode's value counts; each run
+        # index contributes once per planner, i.e. equally.
+        st = np.asarray(stationary, dtype=np.float64)
+        estimation["stationary_counter"] = {
+            "times_s": times,
+            "mse_mean": st.mean(axis=0).tolist(),
+            "mse_std": st.std(axis=0).tolist(),
+        }
+        out["estimation"] = estimation
+    return out
+
+
+def run_paper(
+    config: PaperConfig,
+    *,
+    episode_fn: EpisodeFn = run_episode,
+    n_jobs: int = 1,
+    backend: str = "loky",
+    scheduler: str | None = None,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Run the configured experiments and return the ``results.json`` document.
+
+    Parameters
+    ----------
+    config : PaperConfig
+        What to run.
+    episode_fn : callable, default run_episode
+        Simulates one :class:`EpisodeSpec` and returns its summary (the keys of
+        :func:`run_episode`); must be picklable for process backends.
+    n_jobs : int, default 1
+        Parallel episodes.
+    backend : {"loky", "dask"}, default "loky"
+        joblib backend: local processes, or a Dask cluster at `scheduler`.
+    scheduler : str, optional
+        Dask scheduler address (``tcp://host:port``), required with ``backend="dask"``.
+    progress : bool, default False
+        Show a progress bar on stderr.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``config``, and per configured experiment ``ride_hailing`` (plus
+        ``comparisons``), ``estimation`` and ``planner_comparison``.  A pure function of
+        `config` and `episode_fn`.
+
+    Raises
+    ------
+    ValueError
+        If a parallelism argument is invalid, or an episode's summary is malformed.
+    """
+    if not isinstance(config, PaperConfig):
+        raise ValueError(f"config must be a PaperConfig, got {type(config).__name__}")
+    _check_jobs(n_jobs, backend, scheduler)
+    results: dict[str, Any] = {"config": config.to_dict()}
+    specs = episode_specs(config)
+    if specs:
+        episodes = _run_episodes(
+            specs,
+            episode_fn,
+            n_jobs=n_jobs,
+            backend=backend,
+            scheduler=scheduler,
+            progress=progress,
+        )
+        results.update(_aggregate(config, specs, episodes))
+    if "planner_comparison" in config.experiments:
+        rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(2)[0])
+        results["planner_comparison"] = planner_comparison(
+            rng=rng, stds=config.stds, n_samples=config.samples
+        )
+    return results
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def write_outputs(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> list[Path]:
+    """Write ``results.json``, the figures and ``report.md`` into `out_dir`.
+
+    Parameters
+    ----------
+    results : mapping
+        As :func:`run_paper` returns.
+    out_dir : path
+        Created if missing.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+
+    Raises
+    ------
+    OSError
+        If `out_dir` cannot be created or written.
+    """
+    from sim_client.experiments._figures import write_figures
+    from sim_client.experiments._report import write_report
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    clean = _finite(dict(results))
+    path = out / "results.json"
+    path.write_text(json.dumps(clean, indent=1, allow_nan=False) + "\n")
+    figures = write_figures(clean, out)
+    report = write_report(clean, out / "report.md", figures=[f.name for f in figures])
+    return [path, *figures, report]
+
+
+def _csv(text: str) -> tuple[str, ...]:
+    return tuple(part.strip() for part in text.split(",") if part.strip())
+
+
+def _cli(args: argparse.Namespace) -> int:
+    experiments = _csv(args.experiments)
+    config = PaperConfig(
+        runs=args.runs,
+        seed=args.seed,
+        experiments=experiments,
+        scenario_seed=args.scenario_seed,
+        samples=args.samples,
+    )
+    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+    _check_jobs(jobs, args.backend, args.scheduler)
+    if episode_specs(config) and importlib.util.find_spec("sim_client.world") is None:
+        raise ValueError(
+            "experiments estimation and ride_hailing need sim_client.world, which is not "
+            "installed; run --experiments planner_comparison"
+        )
+    results = run_paper(
+        config, n_jobs=jobs, backend=args.backend, scheduler=args.scheduler, progress=True
+    )
+    for path in write_outputs(results, args.out):
+        print(path, file=sys.stderr)
+    return 0
+
+
+def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``experiment paper`` to a ``hailfleet-sim`` subparser set.
+
+    Parameters
+    ----------
+    sub : argparse subparsers
+        The top-level ``add_subparsers()`` result.
+    """
+    experiment = sub.add_parser("experiment", help="reproduce the paper's experiments")
+    exp_sub = experiment.add_subparsers(dest="experiment_command", required=True)
+    paper = exp_sub.add_parser(
+        "paper",
+        help="estimation, ride hailing and planner comparison; results.json, figures, report",
+    )
+    paper.add_argument("--runs", type=int, default=100, help="runs per planner (default 100)")
+    paper.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    paper.add_argument("--out", required=True, help="output directory")
+    paper.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
+    paper.add_argument("--backend", choices=("loky", "dask"), default="loky")
+    paper.add_argument("--scheduler", default=None, help="Dask scheduler address (dask backend)")
+    paper.add_argument(
+        "--experiments",
+        default=",".join(EXPERIMENTS),
+        help=f"comma-separated subset of {','.join(EXPERIMENTS)} (default all)",
+    )
+    paper.add_argument(
+        "--samples", type=int, default=1000, help="planner-comparison samples (default 1000)"
+    )
+    paper.add_argument(
+        "--scenario-seed", type=int, default=0, help="seed of the campus network and routes"
+    )
+    paper.set_defaults(func=_cli)
