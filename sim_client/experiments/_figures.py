@@ -56,7 +56,8 @@ def _rate_convergence(est: Mapping[str, Any], path: Path) -> Path:
         ax.plot(t, y, ls, color=_COLORS[name], label=label)
     ax.set_xlabel("time (min)")
     ax.set_ylabel("MSE of customer arrival rates")
-    ax.set_yscale("log")
+    if all(v > 0 for line in ax.get_lines() for v in np.asarray(line.get_ydata(), float)):
+        ax.set_yscale("log")
     ax.grid(True, alpha=0.3)
     ax.legend()
     ax.set_title("Customer arrival rate estimation error (mean over runs)")

@@ -57,7 +57,7 @@ def _noise(p: Mapping[str, Any]) -> str:
         return "n/a"
     d, se = float(p["diff_mean"]), float(p["diff_se"])
     tag = "" if se == 0.0 or abs(d) > 2.0 * se else " (within 2 SE: not resolved)"
-    return f"{d:+.3g} ± {2.0 * se:.2g}{tag}"
+    return f"{d:+.3g} ± {2.0 * se:.2g}{tag}" if se > 1e-12 * abs(d) else f"{d:+.3g} ± 0"
 
 
 def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Claim]) -> None:
@@ -101,7 +101,8 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
         claim = _Claim(
             f"chance-constrained (eta {eta:g}) {verb} than {_NAMES[other]}",
             holds,
-            f"{_pct(rel)} (paper {_pct(paper)})",
+            f"{_pct(rel)} (paper {_pct(paper)})"
+            + ("; within noise, not resolved" if "not resolved" in _noise(p) else ""),
         )
         claims.append(claim)
         lines.append(f"| {text} | {_pct(paper)} | {_pct(rel)} | {_noise(p)} | {_verdict(claim)} |")

@@ -1,0 +1,47 @@
+"""A fake episode function for the runner's tests: deterministic in the spec, no world needed.
+
+Served fractions are planner constants plus noise drawn from the run's seed, so planners of
+one run share the noise, as they share pedestrians in the real experiment.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from sim_client.experiments import EpisodeSpec
+
+__all__ = ["TIMES", "fake_episode", "fake_episode_cc_worst"]
+
+TIMES = [float(t) for t in range(0, 3601, 300)]
+_BASE = {"sensing": 0.30, "expected_value": 0.50, "chance_constrained": 0.52, "oracle": 0.80}
+
+
+def _episode(spec: EpisodeSpec, base: dict[str, float]) -> dict[str, Any]:
+    rng = np.random.default_rng(spec.seed)
+    noise = float(rng.normal(0.0, 0.03))
+    bonus = 0.0 if spec.eta is None else -0.1 * abs(spec.eta - 0.9)
+    served = base[spec.planner] + bonus + noise
+    t = np.asarray(TIMES)
+    scale = {"sensing": 3.0, "expected_value": 1.5, "chance_constrained": 1.4, "oracle": 2.0}
+    mse = scale[spec.planner] / (1.0 + t / 600.0) + abs(noise)
+    return {
+        "served_fraction": served,
+        "max_cost": 100.0 * (1.0 - served),
+        "customers": 60,
+        "served": round(60 * served),
+        "mse_times_s": TIMES,
+        "mse": mse.tolist(),
+        "stationary_mse": (0.5 / (1.0 + t / 300.0) + abs(noise)).tolist(),
+    }
+
+
+def fake_episode(spec: EpisodeSpec) -> dict[str, Any]:
+    """Chance-constrained (eta 0.9) ranks as in the paper."""
+    return _episode(spec, _BASE)
+
+
+def fake_episode_cc_worst(spec: EpisodeSpec) -> dict[str, Any]:
+    """Chance-constrained serves fewer than sensing: the report must say it differs."""
+    return _episode(spec, {**_BASE, "chance_constrained": 0.10})

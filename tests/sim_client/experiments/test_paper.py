@@ -1,0 +1,251 @@
+"""The experiment runner: seeds, schema, determinism, aggregation, figures and report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from sim_client.experiments import (
+    ETAS,
+    EXPERIMENTS,
+    EpisodeSpec,
+    PaperConfig,
+    episode_specs,
+    run_paper,
+    write_outputs,
+)
+from tests.sim_client.experiments.fakes import TIMES, fake_episode, fake_episode_cc_worst
+
+EPISODES = ("estimation", "ride_hailing")
+SMALL = {"samples": 30, "stds": (5.0**0.5, 4.0)}
+
+
+def _run(seed: int = 3, runs: int = 4, **kwargs: Any) -> dict[str, Any]:
+    config = PaperConfig(runs=runs, seed=seed, **SMALL)
+    return run_paper(config, episode_fn=kwargs.pop("episode_fn", fake_episode), **kwargs)
+
+
+def test_planners_of_a_run_share_the_world_seed() -> None:
+    specs = episode_specs(PaperConfig(runs=3))
+    # 3 baselines + 6 etas for ride hailing; estimation's four are among them.
+    assert len(specs) == 9 * 3
+    by_run: dict[int, set[tuple[int, ...]]] = {}
+    for s in specs:
+        by_run.setdefault(s.run, set()).add(tuple(s.seed.generate_state(4)))
+    assert all(len(seeds) == 1 for seeds in by_run.values())
+    assert len({next(iter(v)) for v in by_run.values()}) == 3
+    kinds = {(s.planner, s.eta) for s in specs}
+    assert kinds == {("sensing", None), ("expected_value", None), ("oracle", None)} | {
+        ("chance_constrained", e) for e in ETAS
+    }
+
+
+def test_more_runs_keep_the_earlier_runs_seeds() -> None:
+    few = {
+        (s.planner, s.eta, s.run): s.seed.generate_state(4).tolist()
+        for s in episode_specs(PaperConfig(runs=2, seed=5))
+    }
+    many = {
+        (s.planner, s.eta, s.run): s.seed.generate_state(4).tolist()
+        for s in episode_specs(PaperConfig(runs=5, seed=5))
+    }
+    assert all(many[k] == v for k, v in few.items())
+
+
+def test_estimation_only_needs_four_planners() -> None:
+    specs = episode_specs(PaperConfig(runs=2, experiments=("estimation",)))
+    assert [(s.planner, s.eta) for s in specs[::2]] == [
+        ("sensing", None),
+        ("expected_value", None),
+        ("chance_constrained", 0.9),
+        ("oracle", None),
+    ]
+    assert episode_specs(PaperConfig(runs=2, experiments=("planner_comparison",))) == []
+
+
+def test_results_schema() -> None:
+    res = _run()
+    assert set(res) == {
+        "config",
+        "ride_hailing",
+        "comparisons",
+        "estimation",
+        "planner_comparison",
+    }
+    assert res["config"]["runs"] == 4 and res["config"]["seed"] == 3
+    assert res["config"]["scenario"] == "paper-campus"
+    ride = res["ride_hailing"]
+    for planner in ("sensing", "expected_value", "oracle"):
+        for metric in ("served_fraction", "max_cost"):
+            assert {"mean", "std"} <= set(ride[planner][metric])
+    assert list(ride["chance_constrained"]) == ["0.1", "0.3", "0.5", "0.7", "0.9", "0.99"]
+    for entry in ride["chance_constrained"].values():
+        assert {"mean", "std"} <= set(entry["served_fraction"]) & set(entry["max_cost"])
+    est = res["estimation"]
+    assert set(est) == {
+        "sensing",
+        "expected_value",
+        "chance_constrained",
+        "oracle",
+        "stationary_counter",
+    }
+    for entry in est.values():
+        assert entry["times_s"] == TIMES
+        assert len(entry["mse_mean"]) == len(TIMES)
+    pc = res["planner_comparison"]
+    assert pc["std"] == list(SMALL["stds"])
+    for planner in ("expected_value", "chance_constrained"):
+        assert len(pc[planner]["mean_cost"]) == len(pc[planner]["max_cost"]) == 2
+    json.dumps(res, allow_nan=False)
+
+
+def test_same_seed_same_results_and_another_seed_differs() -> None:
+    assert _run(seed=3) == _run(seed=3)
+    assert _run(seed=3)["ride_hailing"] != _run(seed=4)["ride_hailing"]
+
+
+def test_process_pool_gives_the_same_results() -> None:
+    assert _run(runs=3, n_jobs=2) == _run(runs=3, n_jobs=1)
+
+
+def test_aggregates_are_the_episode_statistics() -> None:
+    config = PaperConfig(runs=5, seed=11, experiments=EPISODES)
+    res = run_paper(config, episode_fn=fake_episode)
+    specs = episode_specs(config)
+
+    def values(planner: str, eta: float | None, key: str) -> list[Any]:
+        return [fake_episode(s)[key] for s in specs if (s.planner, s.eta) == (planner, eta)]
+
+    served = values("sensing", None, "served_fraction")
+    assert res["ride_hailing"]["sensing"]["served_fraction"]["mean"] == pytest.approx(
+        np.mean(served)
+    )
+    assert res["ride_hailing"]["sensing"]["served_fraction"]["std"] == pytest.approx(np.std(served))
+    cost = values("chance_constrained", 0.3, "max_cost")
+    assert res["ride_hailing"]["chance_constrained"]["0.3"]["max_cost"]["mean"] == pytest.approx(
+        np.mean(cost)
+    )
+    mse = np.mean(values("oracle", None, "mse"), axis=0)
+    assert res["estimation"]["oracle"]["mse_mean"] == pytest.approx(mse.tolist())
+    stationary = [
+        fake_episode(s)["stationary_mse"]
+        for s in specs
+        if (s.planner, s.eta)
+        in {
+            ("sensing", None),
+            ("expected_value", None),
+            ("chance_constrained", 0.9),
+            ("oracle", None),
+        }
+    ]
+    assert res["estimation"]["stationary_counter"]["mse_mean"] == pytest.approx(
+        np.mean(stationary, axis=0).tolist()
+    )
+    cc = np.asarray(values("chance_constrained", 0.9, "served_fraction"))
+    sensing = np.asarray(served)
+    paired = res["comparisons"]["chance_constrained_vs_sensing"]["served_fraction"]
+    assert paired["relative"] == pytest.approx(cc.mean() / sensing.mean() - 1)
+    assert paired["diff_mean"] == pytest.approx((cc - sensing).mean())
+    assert paired["diff_se"] == pytest.approx((cc - sensing).std(ddof=1) / np.sqrt(5))
+
+
+def _bad_grid(spec: EpisodeSpec) -> dict[str, Any]:
+    out = fake_episode(spec)
+    if spec.run == 1:
+        out["mse_times_s"] = out["mse_times_s"][:-1]
+    return out
+
+
+def _missing_key(spec: EpisodeSpec) -> dict[str, Any]:
+    out = fake_episode(spec)
+    del out["max_cost"]
+    return out
+
+
+def test_malformed_episodes_are_rejected() -> None:
+    config = PaperConfig(runs=2, experiments=EPISODES)
+    with pytest.raises(ValueError, match="mse_times_s"):
+        run_paper(config, episode_fn=_bad_grid)
+    with pytest.raises(ValueError, match="max_cost"):
+        run_paper(config, episode_fn=_missing_key)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"runs": 0}, "runs"),
+        ({"seed": -1}, "seed"),
+        ({"experiments": ("bogus",)}, "experiments"),
+        ({"experiments": ()}, "experiments"),
+        ({"etas": (0.9, 1.0)}, "etas"),
+        ({"samples": 0}, "samples"),
+        ({"scenario": "mars"}, "scenario"),
+    ],
+)
+def test_bad_config_is_named(kwargs: dict[str, Any], name: str) -> None:
+    with pytest.raises(ValueError, match=name):
+        PaperConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"n_jobs": 0}, "n_jobs"),
+        ({"backend": "threads"}, "backend"),
+        ({"backend": "dask"}, "scheduler"),
+        ({"scheduler": "tcp://127.0.0.1:1"}, "scheduler"),
+    ],
+)
+def test_bad_parallelism_is_named(kwargs: dict[str, Any], name: str) -> None:
+    with pytest.raises(ValueError, match=name):
+        run_paper(PaperConfig(runs=1, experiments=EPISODES), episode_fn=fake_episode, **kwargs)
+
+
+def test_outputs_are_written(tmp_path: Path) -> None:
+    res = _run()
+    paths = write_outputs(res, tmp_path / "out")
+    names = sorted(p.name for p in paths)
+    assert names == [
+        "cc_eta.png",
+        "cc_vs_ev.png",
+        "rate_convergence.png",
+        "report.md",
+        "results.json",
+    ]
+    for p in paths:
+        if p.suffix == ".png":
+            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+            assert p.stat().st_size > 10_000
+    assert json.loads((tmp_path / "out" / "results.json").read_text()) == res
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "| served vs sensing | +73.0% |" in report
+    rel = res["comparisons"]["chance_constrained_vs_sensing"]["served_fraction"]["relative"]
+    assert f"{100 * rel:+.1f}%" in report
+    assert "![cc_eta](cc_eta.png)" in report
+    assert "None: every ranking checked above matches the paper." in report
+    assert "DIFFERS" not in report
+
+
+def test_report_says_plainly_when_the_ranking_differs(tmp_path: Path) -> None:
+    res = _run(episode_fn=fake_episode_cc_worst)
+    write_outputs(res, tmp_path)
+    report = (tmp_path / "report.md").read_text()
+    assert "does NOT rank the planners as the paper does" in report
+    assert "**DIFFERS**" in report
+    assert "- Paper: chance-constrained (eta 0.9) serves more customers than sensing." in report
+
+
+def test_single_experiments_write_only_their_figure(tmp_path: Path) -> None:
+    for experiment, figure in zip(
+        EXPERIMENTS, ("rate_convergence.png", "cc_eta.png", "cc_vs_ev.png"), strict=True
+    ):
+        config = PaperConfig(runs=2, experiments=(experiment,), **SMALL)
+        res = run_paper(config, episode_fn=fake_episode)
+        assert set(res) - {"config", "comparisons"} == {experiment}
+        out = tmp_path / experiment
+        names = {p.name for p in write_outputs(res, out)}
+        assert names == {"results.json", "report.md", figure}
