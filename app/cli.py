@@ -49,6 +49,27 @@ def _network_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _network_import_osm(args: argparse.Namespace) -> int:
+    from app.osm import OSM_ATTRIBUTION, BBox, osm_network_data, read_osm
+
+    bbox = BBox(*args.bbox) if args.bbox is not None else None
+    data = osm_network_data(read_osm(args.file), bbox=bbox)
+    net = Network.from_dict(data)
+    name = args.name if args.name is not None else Path(args.file).stem
+    text = json.dumps({"name": f"{name} ({OSM_ATTRIBUTION})", **data}, indent=1)
+    if args.output == "-":
+        sys.stdout.write(text + "\n")
+    else:
+        Path(args.output).write_text(text + "\n", encoding="utf-8")
+    streets = int(net.link_is_street.sum())
+    print(
+        f"{args.output}: {net.n_nodes} nodes, {net.n_links} links ({streets} street, "
+        f"{net.n_links - streets} path); strongly connected",
+        file=sys.stderr,
+    )
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     """One planning step on a synthetic network after a stretch of synthetic observations."""
     rng = np.random.default_rng(args.seed)
@@ -223,6 +244,20 @@ def _parser() -> argparse.ArgumentParser:
     check = net_sub.add_parser("check", help="validate a network JSON file")
     check.add_argument("file")
     check.set_defaults(func=_network_check)
+    osm = net_sub.add_parser(
+        "import-osm", help="import a network from an OpenStreetMap XML extract"
+    )
+    osm.add_argument("file", help="an .osm XML file")
+    osm.add_argument(
+        "--bbox",
+        nargs=4,
+        type=float,
+        metavar=("WEST", "SOUTH", "EAST", "NORTH"),
+        help="clip to this box, in degrees (default: the file's <bounds>, if any)",
+    )
+    osm.add_argument("--name", help="network name (default: the file's stem)")
+    osm.add_argument("-o", "--output", default="-", help="file, or - for stdout")
+    osm.set_defaults(func=_network_import_osm)
     return parser
 
 
