@@ -20,6 +20,7 @@ typecheck: $(STAMP)
 	$(BIN)/mypy app sim_client
 
 pytest: $(STAMP)
+	@test -x /usr/bin/chromium || { SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); export DEBIAN_FRONTEND=noninteractive; $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq chromium >/dev/null; } || echo 'make: could not install chromium; the browser tests will skip (and fail under CI)' >&2
 	$(BIN)/python -m pytest -q
 
 test: lint typecheck pytest

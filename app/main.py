@@ -12,6 +12,8 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 from sqlalchemy import select
 
 from app import migrate
+from app.dashboard.endpoints import page_router as dashboard_page_router
+from app.dashboard.endpoints import router as dashboard_router
 from app.db import create_db_engine, create_session_factory
 from app.dispatching.endpoints import router as dispatch_router
 from app.errors import install_error_handlers
@@ -81,6 +83,8 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
     app.include_router(observations_router)
     app.include_router(dispatch_router)
     app.include_router(streams_router)
+    app.include_router(dashboard_router)
+    app.include_router(dashboard_page_router)
 
     @app.get("/healthz", tags=["operations"])
     def healthz() -> dict[str, str]:
@@ -94,7 +98,7 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
 
     @app.get("/", include_in_schema=False)
     def root() -> RedirectResponse:
-        return RedirectResponse("/docs")
+        return RedirectResponse("/dashboard")
 
     app.add_middleware(MetricsMiddleware, metrics=metrics)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)

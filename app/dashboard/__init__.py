@@ -1,0 +1,1 @@
+"""The operations dashboard: a live page at ``/dashboard`` and the reads only it needs."""

@@ -1,0 +1,68 @@
+"""``/dashboard`` (the page and its static files) and the reads only it needs.
+
+The page follows ``/v1/stream`` for the plan and posteriors and reads the fleet's orders and
+the hails served from ``/v1/dashboard/...``; see ``app/dashboard/static/dashboard.js``.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+from fastapi.responses import Response
+
+from app.dashboard import service
+from app.dashboard.schemas import FleetVehiclePublic, HailsPublic
+from app.deps import ReaderDep, ReadSessionDep, RuntimeDep
+from app.errors import NotFound, Unauthorized, responses
+
+__all__ = ["ASSETS", "page_router", "router"]
+
+ASSETS = {
+    "index.html": "text/html; charset=utf-8",
+    "dashboard.js": "text/javascript; charset=utf-8",
+    "dashboard.css": "text/css; charset=utf-8",
+}
+"""The page's files (in ``app/dashboard/static``) and their media types."""
+
+router = APIRouter(prefix="/v1/dashboard", tags=["dashboard"])
+page_router = APIRouter(include_in_schema=False)
+
+
+def _asset(name: str) -> Response:
+    text = resources.files("app.dashboard").joinpath("static", name).read_bytes()
+    return Response(text, media_type=ASSETS[name], headers={"Cache-Control": "no-cache"})
+
+
+@router.get("/fleet", response_model=list[FleetVehiclePublic], responses=responses(Unauthorized))
+def read_fleet_orders(
+    session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep
+) -> list[FleetVehiclePublic]:
+    """Every vehicle's last reported state with its order as last stored (for dashboards)."""
+    return service.fleet(session, runtime)
+
+
+@router.get("/hails", response_model=list[HailsPublic], responses=responses(Unauthorized))
+def read_hails(
+    session: ReadSessionDep,
+    runtime: RuntimeDep,
+    _reader: ReaderDep,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 288,
+) -> list[HailsPublic]:
+    """Hails served per planning horizon, summed over the nodes: the latest `limit` horizons."""
+    return service.hails_per_horizon(session, runtime, limit=limit)
+
+
+@page_router.get("/dashboard")
+def dashboard_page() -> Response:
+    """The dashboard page."""
+    return _asset("index.html")
+
+
+@page_router.get("/dashboard/{name}")
+def dashboard_asset(name: str) -> Response:
+    """One of the page's static files."""
+    if name not in ASSETS or name == "index.html":
+        raise NotFound(f"no dashboard file {name!r}", field="name")
+    return _asset(name)
