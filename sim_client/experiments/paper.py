@@ -10,8 +10,11 @@
 
 Experiments 1 and 2 share their episodes: one episode is one (planner, eta, run index) on the
 simulated campus.  Seeds come from ``numpy.random.SeedSequence(seed)``: its first child seeds
-the planner comparison, its second is spawned into one child per run index, and every planner
-of a run index gets that same child, so the planners face the same pedestrians.  Episodes fan
+the planner comparison, its second is spawned into one child per run index, and that child's
+two children seed the run's world (pedestrians) and draw its ten routes (the paper's "ten
+randomly chosen routes", drawn afresh for every run; ``scenario_seed`` fixes them instead).
+Every planner of a run index gets the same world seed and routes, so the planners face the
+same pedestrians.  Episodes fan
 out with joblib (loky processes, or a Dask cluster through joblib's ``dask`` backend); results
 come back in submission order, so the output does not depend on the backend or job count.
 """
@@ -77,13 +80,14 @@ class EpisodeSpec:
     eta : float or None
         Risk threshold, for the chance-constrained planner only.
     run : int
-        Run index; every planner of one run index gets the same `seed`.
+        Run index; every planner of one run index gets the same `seed` and `scenario_seed`.
     seed : numpy.random.SeedSequence
         Seeds the world's generator.
     scenario : str
         Scenario name.
     scenario_seed : int
-        Seed of the scenario (network and routes), the same for every episode.
+        Seed of the scenario's routes (``paper_campus_scenario(seed=...)``); the campus
+        network itself is always the same.
     """
 
     planner: str
@@ -111,8 +115,9 @@ class PaperConfig:
         A non-empty subset of :data:`EXPERIMENTS`.
     scenario : str
         Scenario of the episodes (``"paper-campus"``).
-    scenario_seed : int
-        Seed of the scenario's network and routes: one campus for all runs, as in the paper.
+    scenario_seed : int or None
+        None (default): every run draws its own ten routes from its seed.  An integer fixes
+        the routes of every run (``paper_campus_scenario(seed=scenario_seed)``).
     etas : tuple of float
         Chance-constrained risk thresholds of the ride-hailing experiment.
     estimation_eta : float
@@ -127,7 +132,7 @@ class PaperConfig:
     seed: int = 0
     experiments: tuple[str, ...] = EXPERIMENTS
     scenario: str = "paper-campus"
-    scenario_seed: int = 0
+    scenario_seed: int | None = None
     etas: tuple[float, ...] = ETAS
     estimation_eta: float = 0.9
     samples: int = 1000
@@ -140,6 +145,8 @@ class PaperConfig:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         for name in ("seed", "scenario_seed"):
             value = getattr(self, name)
+            if name == "scenario_seed" and value is None:
+                continue
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
         if not self.experiments or any(e not in EXPERIMENTS for e in self.experiments):
@@ -222,15 +229,24 @@ def episode_specs(config: PaperConfig) -> list[EpisodeSpec]:
     configs = _planner_configs(config)
     if not configs:
         return []
-    run_seeds = np.random.SeedSequence(config.seed).spawn(2)[1].spawn(config.runs)
+    world_seeds = []
+    route_seeds = []
+    for run_seed in np.random.SeedSequence(config.seed).spawn(2)[1].spawn(config.runs):
+        world, routes = run_seed.spawn(2)
+        world_seeds.append(world)
+        route_seeds.append(
+            int(routes.generate_state(1)[0])
+            if config.scenario_seed is None
+            else config.scenario_seed
+        )
     return [
         EpisodeSpec(
             planner=planner,
             eta=eta,
             run=run,
-            seed=run_seeds[run],
+            seed=world_seeds[run],
             scenario=config.scenario,
-            scenario_seed=config.scenario_seed,
+            scenario_seed=route_seeds[run],
         )
         for planner, eta in configs
         for run in range(config.runs)
@@ -591,6 +607,9 @@ def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         "--samples", type=int, default=1000, help="planner-comparison samples (default 1000)"
     )
     paper.add_argument(
-        "--scenario-seed", type=int, default=0, help="seed of the campus network and routes"
+        "--scenario-seed",
+        type=int,
+        default=None,
+        help="fix every run's routes to this seed (default: each run draws its own routes)",
     )
     paper.set_defaults(func=_cli)

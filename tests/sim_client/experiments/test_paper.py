@@ -44,6 +44,18 @@ def test_planners_of_a_run_share_the_world_seed() -> None:
     }
 
 
+def test_routes_are_drawn_per_run_unless_fixed() -> None:
+    specs = episode_specs(PaperConfig(runs=4, seed=2))
+    per_run = {s.run: s.scenario_seed for s in specs}
+    assert all(s.scenario_seed == per_run[s.run] for s in specs)
+    assert len(set(per_run.values())) == 4
+    fixed = episode_specs(PaperConfig(runs=4, seed=2, scenario_seed=9))
+    assert {s.scenario_seed for s in fixed} == {9}
+    assert [s.seed.generate_state(2).tolist() for s in fixed] == [
+        s.seed.generate_state(2).tolist() for s in specs
+    ]
+
+
 def test_more_runs_keep_the_earlier_runs_seeds() -> None:
     few = {
         (s.planner, s.eta, s.run): s.seed.generate_state(4).tolist()
