@@ -45,6 +45,7 @@ def _load(args: argparse.Namespace) -> int:
         fetch_rate_hz=args.fetch_rate,
         max_requests=args.max_requests,
         timeout=args.timeout,
+        connections=args.connections,
     )
     print(summary.format())
     return 1 if summary.error_count else 0
@@ -75,6 +76,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     load.add_argument("--max-requests", type=int, default=100_000)
     load.add_argument("--timeout", type=float, default=30.0, help="seconds per request")
+    load.add_argument(
+        "--connections", type=int, default=None, help="cap on connections (default: one a vehicle)"
+    )
     load.add_argument("--seed", type=int, default=0)
     load.set_defaults(func=_load)
 

@@ -117,8 +117,12 @@ class LoadSummary:
         Shuttles whose registration succeeded.
     elapsed_s : float
         Wall time from the first request to the stop.
+    connections : int
+        The size of the client's connection pool (so the most requests in flight at once).
     requests : int
         Requests completed (with a response or a transport failure).
+    in_flight : int
+        Requests sent but still unanswered at the stop (abandoned, in no other figure).
     requests_per_s : float
         ``requests / elapsed_s``.
     operations : dict of str to OperationStats
@@ -133,7 +137,9 @@ class LoadSummary:
     vehicles: int
     registered: int
     elapsed_s: float
+    connections: int
     requests: int
+    in_flight: int
     requests_per_s: float
     operations: dict[str, OperationStats]
     errors: dict[str, int]
@@ -149,7 +155,9 @@ class LoadSummary:
         lines = [
             f"load: {self.registered}/{self.vehicles} vehicles registered, "
             f"{self.elapsed_s:.1f} s against {self.url} (stopped by {self.stopped_by})",
-            f"requests: {self.requests} ({self.requests_per_s:.1f}/s), errors: {self.error_count}",
+            f"requests: {self.requests} ({self.requests_per_s:.1f}/s) on up to "
+            f"{self.connections} connections, errors: {self.error_count}, "
+            f"unanswered at the stop: {self.in_flight}",
             f"{'operation':<12}{'count':>8}{'per s':>9}{'errors':>8}{'p50 ms':>9}{'p99 ms':>9}",
         ]
         for name, op in self.operations.items():
@@ -439,10 +447,11 @@ async def _load(
     fetch_rate_hz: float,
     max_requests: int,
     timeout: float,
+    connections: int,
 ) -> LoadSummary:
     rec = _Recorder(max_requests)
     admin = {"Authorization": f"Bearer {admin_token}"}
-    limits = httpx.Limits(max_connections=vehicles + 1, max_keepalive_connections=vehicles + 1)
+    limits = httpx.Limits(max_connections=connections, max_keepalive_connections=connections)
     started = time.perf_counter()
     deadline = started + duration_s
     async with httpx.AsyncClient(
@@ -481,7 +490,9 @@ async def _load(
         vehicles=vehicles,
         registered=rec.registered,
         elapsed_s=elapsed,
+        connections=connections,
         requests=requests,
+        in_flight=rec.issued - requests,
         requests_per_s=requests / elapsed if elapsed > 0 else 0.0,
         operations=rec.operations(),
         errors=dict(rec.errors),
@@ -514,6 +525,7 @@ def run_load(
     fetch_rate_hz: float = 0.5,
     max_requests: int = 100_000,
     timeout: float = 30.0,
+    connections: int | None = None,
 ) -> LoadSummary:
     """Run a load test of `vehicles` shuttles against the service at `url`.
 
@@ -537,6 +549,10 @@ def run_load(
         Stop after this many requests in all.
     timeout : float, default 30.0
         Seconds for each request.
+    connections : int, optional
+        Cap the client's connection pool, and so the requests in flight at once (the
+        shuttles queue for a connection; the wait counts in the latency).  Default: one per
+        shuttle, as if each were on its own.
 
     Returns
     -------
@@ -555,6 +571,7 @@ def run_load(
     rate_hz = _positive(rate_hz, "rate_hz")
     fetch_rate_hz = _positive(fetch_rate_hz, "fetch_rate_hz")
     timeout = _positive(timeout, "timeout")
+    connections = vehicles + 1 if connections is None else _count(connections, "connections")
     if not isinstance(admin_token, str) or not admin_token:
         raise ValueError("admin_token must be a non-empty string")
     if not isinstance(rng, np.random.Generator):
@@ -570,5 +587,6 @@ def run_load(
             fetch_rate_hz=fetch_rate_hz,
             max_requests=max_requests,
             timeout=timeout,
+            connections=connections,
         )
     )

@@ -39,6 +39,8 @@ def test_twenty_vehicles_for_three_seconds(server: Server) -> None:
     assert ops["report"].count > 0
     assert ops["assignment"].count > 0
     assert summary.requests == sum(op.count for op in ops.values())
+    assert summary.connections == 21
+    assert 0 <= summary.in_flight <= 20
     assert summary.requests_per_s > 0
     assert 0 < ops["report"].p50_ms <= ops["report"].p99_ms
     # Every acknowledged report is in the service's event log once; at most one a vehicle was
@@ -58,10 +60,13 @@ def test_the_request_budget_stops_the_run(server: Server) -> None:
         rate_hz=20.0,
         fetch_rate_hz=20.0,
         max_requests=40,
+        connections=2,
     )
     assert summary.stopped_by == "max_requests"
     assert summary.errors == {}
-    assert 4 < summary.requests <= 40
+    assert summary.connections == 2
+    assert summary.in_flight <= 2
+    assert summary.requests + summary.in_flight == 40
 
 
 def test_the_command_prints_the_figures(
@@ -116,7 +121,13 @@ def test_a_missing_admin_token_is_refused(
 
 @pytest.mark.parametrize(
     ("name", "value"),
-    [("vehicles", 0), ("duration_s", -1.0), ("rate_hz", float("nan")), ("max_requests", 1.5)],
+    [
+        ("vehicles", 0),
+        ("duration_s", -1.0),
+        ("rate_hz", float("nan")),
+        ("max_requests", 1.5),
+        ("connections", 0),
+    ],
 )
 def test_arguments_are_validated(name: str, value: object) -> None:
     kwargs: dict[str, object] = {
