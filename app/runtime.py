@@ -13,6 +13,7 @@ from app.engine import Network
 from app.models import NetworkRecord
 from app.observability import Metrics
 from app.settings import Settings
+from app.store.sql import SqlStores
 
 __all__ = ["NetworkCache", "Runtime"]
 
@@ -66,6 +67,8 @@ class Runtime:
     read_factory: sessionmaker[Session]
     metrics: Metrics = field(default_factory=Metrics)
     networks: NetworkCache = field(init=False)
+    stores: SqlStores = field(init=False)
 
     def __post_init__(self) -> None:
         self.networks = NetworkCache(self.settings.route_links)
+        self.stores = SqlStores(self.session_factory, self.read_factory, self.networks)

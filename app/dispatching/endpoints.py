@@ -18,6 +18,7 @@ from app.dispatching.schemas import (
 )
 from app.dispatching.service import Dispatcher
 from app.errors import Forbidden, NotFound, Unauthorized, responses
+from app.store.sql import SqlStore
 
 router = APIRouter(prefix="/v1", tags=["dispatch"])
 
@@ -47,7 +48,7 @@ def read_link_posteriors(
     session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep
 ) -> list[LinkPosteriorPublic]:
     """Every link's pedestrian-rate posterior."""
-    return Dispatcher(runtime).link_posteriors(session)
+    return Dispatcher(runtime).link_posteriors(SqlStore(session, runtime.networks))
 
 
 @router.get(
@@ -57,7 +58,7 @@ def read_node_posteriors(
     session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep
 ) -> list[NodePosteriorPublic]:
     """Every node's rate and customer-fraction posterior and expected customers per horizon."""
-    return Dispatcher(runtime).node_posteriors(session)
+    return Dispatcher(runtime).node_posteriors(SqlStore(session, runtime.networks))
 
 
 @router.get(
@@ -73,7 +74,7 @@ def read_forecast(
     max_count: Annotated[int, Query(ge=0, le=1000)] = 20,
 ) -> ForecastPublic:
     """The node's predictive distribution of customers over one horizon."""
-    return Dispatcher(runtime).forecast(session, node_id, max_count)
+    return Dispatcher(runtime).forecast(SqlStore(session, runtime.networks), node_id, max_count)
 
 
 @router.get("/counters", response_model=list[CounterPublic], responses=responses(Unauthorized))

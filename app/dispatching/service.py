@@ -9,16 +9,11 @@ atomic), so two workers never compute the same horizon.
 
 from __future__ import annotations
 
-import json
 import math
 import time
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
-from sqlalchemy import CursorResult, delete, select, update
-from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
 
 from app.dispatching.schemas import (
     AssignmentPublic,
@@ -30,6 +25,7 @@ from app.dispatching.schemas import (
 from app.engine import (
     Beliefs,
     Network,
+    Planner,
     arrival_cdf,
     arrival_pmf,
     assign_vehicles,
@@ -38,53 +34,17 @@ from app.engine import (
     plan_allocation,
 )
 from app.errors import Invalid, NotFound
-from app.models import (
-    Assignment,
-    LinkStat,
-    NetworkRecord,
-    NodeStat,
-    PlanRecord,
-    ServiceState,
-    Vehicle,
-)
-from app.runtime import Runtime
+from app.settings import Settings
+from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
 
 __all__ = ["Dispatcher", "beliefs_of"]
 
 _WAIT_TIMEOUT_S = 60.0
 
 
-@dataclass
-class _Stats:
-    pedestrians: np.ndarray
-    window_s: np.ndarray
-    customers: np.ndarray
-    non_customers: np.ndarray
-
-
-def _stats(session: Session, network_id: int, net: Network) -> _Stats:
-    ped = np.zeros(net.n_links)
-    win = np.zeros(net.n_links)
-    for row in session.execute(
-        select(LinkStat.link_index, LinkStat.pedestrians, LinkStat.window_us).where(
-            LinkStat.network_id == network_id
-        )
-    ):
-        ped[row[0]], win[row[0]] = row[1], row[2] / 1e6
-    cus = np.zeros(net.n_nodes)
-    non = np.zeros(net.n_nodes)
-    for row in session.execute(
-        select(NodeStat.node_index, NodeStat.customers, NodeStat.non_customers).where(
-            NodeStat.network_id == network_id
-        )
-    ):
-        cus[row[0]], non[row[0]] = row[1], row[2]
-    return _Stats(ped, win, cus, non)
-
-
-def beliefs_of(runtime: Runtime, stats: _Stats) -> Beliefs:
+def beliefs_of(settings: Settings, stats: Stats) -> Beliefs:
     """Posteriors: the configured prior plus the sufficient statistics."""
-    s = runtime.settings
+    s = settings
     return Beliefs(
         link_alpha=s.prior_link_alpha + stats.pedestrians,
         link_beta=s.prior_link_beta + stats.window_s,
@@ -94,147 +54,110 @@ def beliefs_of(runtime: Runtime, stats: _Stats) -> Beliefs:
 
 
 class Dispatcher:
-    """Plans, assignments and the posterior reads of one service process."""
+    """Plans, assignments and the posterior reads, over any :class:`app.store.Stores`.
 
-    def __init__(self, runtime: Runtime) -> None:
-        self.runtime = runtime
-        self.horizon_s = runtime.settings.horizon_s
+    Parameters
+    ----------
+    ctx : Context
+        Settings, metrics and the store factory of the process.
+    true_counts : callable, optional
+        ``true_counts(horizon) -> {node id: customers}``: the horizon's actual arrivals.  When
+        given, plans use the paper's oracle planner (expected value with the true counts) in
+        place of the configured one; only a simulation can know them.
+    """
+
+    def __init__(self, ctx: Context, *, true_counts: TrueCounts | None = None) -> None:
+        self.ctx = ctx
+        self.stores = ctx.stores
+        self.horizon_s = ctx.settings.horizon_s
+        self.true_counts = true_counts
+        self.planner: Planner = "oracle" if true_counts is not None else ctx.settings.planner
 
     # -- horizons and plans --------------------------------------------------------------
 
-    def _clock(self, session: Session) -> ServiceState:
-        state = session.get(ServiceState, 1)
-        assert state is not None
-        return state
+    def current_horizon(self, store: Store) -> int:
+        return math.floor(store.state().clock / self.horizon_s)
 
-    def current_horizon(self, session: Session) -> int:
-        return math.floor(self._clock(session).clock / self.horizon_s)
-
-    def ensure_plan(self) -> tuple[PlanRecord, NetworkRecord, Network, int]:
+    def ensure_plan(self) -> tuple[PlanRow, int, Network, int]:
         """The current horizon's plan, computing it if nobody has."""
         deadline = time.monotonic() + _WAIT_TIMEOUT_S
         while True:
-            with self.runtime.read_factory() as session:
-                record, net = self.runtime.networks.current(session)
-                horizon = self.current_horizon(session)
-                plan = session.scalars(
-                    select(PlanRecord).where(
-                        PlanRecord.network_id == record.id, PlanRecord.horizon == horizon
-                    )
-                ).first()
-                if plan is not None and plan.status == "done":
-                    grown = self._free_vehicles(session) > plan.n_vehicles
-                    if not grown:
-                        return plan, record, net, horizon
+            with self.stores.read() as store:
+                network_id, net = store.current_network()
+                horizon = self.current_horizon(store)
+                plan = store.plan(network_id, horizon)
+                if (
+                    plan is not None
+                    and plan.status == "done"
+                    and store.free_placed_count() <= plan.n_vehicles
+                ):
+                    return plan, network_id, net, horizon
             if plan is not None and plan.status == "done":
                 # Vehicles became available after the plan was made (e.g. the first ones to
                 # report): plan the horizon again for the larger fleet, once.
-                if self._reclaim(plan.id, plan.n_vehicles):
-                    self._compute_claimed(record, net, horizon)
+                with self.stores.write() as store:
+                    reclaimed = store.reclaim_plan(plan.id, plan.n_vehicles)
+                if reclaimed:
+                    self._compute_claimed(network_id, net, horizon)
                 continue
             if plan is None:
-                if self._claim(record.id, horizon):
-                    self._compute_claimed(record, net, horizon)
+                with self.stores.write() as store:
+                    claimed = store.claim_plan(
+                        network_id,
+                        horizon,
+                        self.planner,
+                        self.ctx.settings.eta if self.planner == "chance_constrained" else None,
+                    )
+                if claimed:
+                    self._compute_claimed(network_id, net, horizon)
                     continue
             elif time.monotonic() > deadline:
                 # The claimer died mid-computation: take over.
-                self._compute(record, net, horizon)
+                self._compute(network_id, net, horizon)
                 continue
             time.sleep(0.01)
 
-    def _compute_claimed(self, record: NetworkRecord, net: Network, horizon: int) -> None:
+    def _compute_claimed(self, network_id: int, net: Network, horizon: int) -> None:
         """Compute a plan this worker has claimed; give the claim up if that fails."""
         try:
-            self._compute(record, net, horizon)
+            self._compute(network_id, net, horizon)
         except BaseException:
-            self._release(record.id, horizon)
+            with self.stores.write() as store:
+                store.release_plan(network_id, horizon)
             raise
 
-    def _claim(self, network_id: int, horizon: int) -> bool:
-        s = self.runtime.settings
-        try:
-            with self.runtime.session_factory.begin() as session:
-                session.add(
-                    PlanRecord(
-                        network_id=network_id,
-                        horizon=horizon,
-                        status="computing",
-                        planner=s.planner,
-                        eta=s.eta if s.planner == "chance_constrained" else None,
-                    )
-                )
-        except IntegrityError:
-            return False
-        return True
-
-    def _free_vehicles(self, session: Session) -> int:
-        return len(
-            session.scalars(
-                select(Vehicle.id).where(Vehicle.node_index.is_not(None), Vehicle.state == "free")
-            ).all()
-        )
-
-    def _reclaim(self, plan_id: int, n_vehicles: int) -> bool:
-        """Claim a finished plan for recomputation, unless another worker already has."""
-        with self.runtime.session_factory.begin() as session:
-            result: CursorResult[Any] = session.execute(  # type: ignore[assignment]
-                update(PlanRecord)
-                .where(
-                    PlanRecord.id == plan_id,
-                    PlanRecord.status == "done",
-                    PlanRecord.n_vehicles == n_vehicles,
-                )
-                .values(status="computing")
-            )
-            return bool(result.rowcount)
-
-    def _release(self, network_id: int, horizon: int) -> None:
-        """Give up a claim whose computation failed, so that another attempt can be made."""
-        with self.runtime.session_factory.begin() as session:
-            session.execute(
-                delete(PlanRecord).where(
-                    PlanRecord.network_id == network_id,
-                    PlanRecord.horizon == horizon,
-                    PlanRecord.status == "computing",
-                )
-            )
-
-    def _fleet(self, session: Session) -> tuple[list[Vehicle], dict[str, Assignment]]:
-        vehicles = list(session.scalars(select(Vehicle).order_by(Vehicle.id)))
-        orders = {a.vehicle_id: a for a in session.scalars(select(Assignment))}
-        return vehicles, orders
-
-    def _compute(self, record: NetworkRecord, net: Network, horizon: int) -> None:
+    def _compute(self, network_id: int, net: Network, horizon: int) -> None:
         start = time.perf_counter()
-        s = self.runtime.settings
-        with self.runtime.session_factory.begin() as session:
-            beliefs = beliefs_of(self.runtime, _stats(session, record.id, net))
-            vehicles, _orders = self._fleet(session)
-            placed = [v for v in vehicles if v.node_index is not None]
-            n_free = sum(v.state == "free" for v in placed)
+        s = self.ctx.settings
+        true_counts = None
+        if self.true_counts is not None:
+            by_id = self.true_counts(horizon)
+            true_counts = np.array([by_id.get(n, 0) for n in net.node_ids], dtype=np.float64)
+        with self.stores.write() as store:
+            beliefs = beliefs_of(s, store.stats(network_id, net))
+            n_free = store.free_placed_count()
             fc = forecast(net, beliefs, horizon=self.horizon_s, min_count=n_free)
-            plan = plan_allocation(fc, planner=s.planner, n_vehicles=n_free, eta=s.eta)
-            elapsed = (time.perf_counter() - start) * 1e3
-            self.runtime.metrics.planning.observe(elapsed / 1e3)
-            session.execute(
-                update(PlanRecord)
-                .where(PlanRecord.network_id == record.id, PlanRecord.horizon == horizon)
-                .values(
-                    status="done",
-                    vehicles=json.dumps(plan.vehicles.tolist()),
-                    objective=plan.objective,
-                    expected=json.dumps(fc.mean.tolist()),
-                    compute_ms=elapsed,
-                    n_vehicles=n_free,
-                )
+            plan = plan_allocation(
+                fc, planner=self.planner, n_vehicles=n_free, eta=s.eta, true_counts=true_counts
             )
-            self._assign(session, net, beliefs, plan.vehicles, horizon, fresh=True)
+            elapsed = (time.perf_counter() - start) * 1e3
+            self.ctx.metrics.planning.observe(elapsed / 1e3)
+            store.finish_plan(
+                network_id,
+                horizon,
+                vehicles=tuple(int(v) for v in plan.vehicles),
+                objective=plan.objective,
+                expected=tuple(float(m) for m in fc.mean),
+                compute_ms=elapsed,
+                n_vehicles=n_free,
+            )
+            self._assign(store, net, beliefs, plan.vehicles, horizon, fresh=True)
 
     # -- assignments ---------------------------------------------------------------------
 
     def _assign(
         self,
-        session: Session,
+        store: Store,
         net: Network,
         beliefs: Beliefs,
         plan: np.ndarray,
@@ -242,16 +165,21 @@ class Dispatcher:
         *,
         fresh: bool,
     ) -> None:
-        vehicles, orders = self._fleet(session)
+        vehicles = store.vehicles()
+        orders = store.orders()
         placed = [v for v in vehicles if v.node_index is not None]
         free = np.array([v.state == "free" for v in placed], dtype=bool)
         # A plan made for more vehicles than are free now gives up slots from its last nodes.
-        plan = plan.copy()
+        plan = np.array(plan, dtype=np.int64)
         while plan.sum() > free.sum():
             plan[np.nonzero(plan)[0][-1]] -= 1
         slots = np.array(
             [
-                o.node_index if (o := orders.get(v.id)) is not None and o.kind == "wait" else -1
+                o.node_index
+                if (o := orders.get(v.id)) is not None
+                and o.kind == "wait"
+                and o.node_index is not None
+                else -1
                 for v in placed
             ],
             dtype=np.intp,
@@ -266,94 +194,97 @@ class Dispatcher:
             assert result is not None
             kind = result.kind[i]
             old = orders.get(v.id)
-            new: tuple[str, int | None, list[int]]
+            new: tuple[str, int | None, tuple[int, ...]]
             if kind == "wait":
-                new = ("wait", int(result.slot[i]), [])
+                new = ("wait", int(result.slot[i]), ())
             elif kind == "serve":
-                new = ("serve", None, [])
+                new = ("serve", None, ())
             else:
-                route = [int(x) for x in net.routes[result.route[i]]]
+                route = tuple(int(x) for x in net.routes[result.route[i]])
                 if not fresh and old is not None and old.kind == "route" and old.horizon == horizon:
-                    kept = json.loads(old.route)
+                    kept = old.route
                     if kept and int(net.link_destination[kept[-1]]) != v.node_index:
                         route = kept
                 new = ("route", None, route)
-            self._store(session, v.id, horizon, new, old)
+            self._store(store, v.id, horizon, new, old)
         for v in vehicles:
             if v.node_index is None:
-                self._store(session, v.id, horizon, ("idle", None, []), orders.get(v.id))
-        session.execute(
-            update(ServiceState)
-            .where(ServiceState.id == 1)
-            .values(
-                assigned_revision=ServiceState.fleet_revision,
-                assigned_horizon=horizon,
-                revision=ServiceState.revision + 1,
-            )
-        )
+                self._store(store, v.id, horizon, ("idle", None, ()), orders.get(v.id))
+        store.mark_assigned(horizon)
 
     def _store(
         self,
-        session: Session,
+        store: Store,
         vehicle_id: str,
         horizon: int,
-        new: tuple[str, int | None, list[int]],
-        old: Assignment | None,
+        new: tuple[str, int | None, tuple[int, ...]],
+        old: OrderRow | None,
     ) -> None:
         kind, node, route = new
-        text = json.dumps(route)
         if old is None:
-            session.add(
-                Assignment(
-                    vehicle_id=vehicle_id,
-                    horizon=horizon,
-                    kind=kind,
-                    node_index=node,
-                    route=text,
-                    version=1,
-                )
-            )
-        elif (old.horizon, old.kind, old.node_index, old.route) != (horizon, kind, node, text):
-            old.horizon, old.kind, old.node_index, old.route = horizon, kind, node, text
-            old.version += 1
+            store.put_order(OrderRow(vehicle_id, horizon, kind, node, route, 1))
+        elif (old.horizon, old.kind, old.node_index, old.route) != (horizon, kind, node, route):
+            store.put_order(OrderRow(vehicle_id, horizon, kind, node, route, old.version + 1))
 
-    def refresh(self) -> tuple[NetworkRecord, Network, int]:
+    def refresh(self) -> tuple[Network, int]:
         """Make the stored assignments current: plan for this horizon, fleet changes applied."""
-        plan, record, net, horizon = self.ensure_plan()
-        with self.runtime.read_factory() as session:
-            state = self._clock(session)
+        plan, network_id, net, horizon = self.ensure_plan()
+        with self.stores.read() as store:
+            state = store.state()
             stale = state.assigned_revision != state.fleet_revision or (
                 state.assigned_horizon != horizon
             )
         if stale:
-            with self.runtime.session_factory.begin() as session:
-                state = self._clock(session)
+            with self.stores.write() as store:
+                state = store.state()
                 if state.assigned_revision != state.fleet_revision or (
                     state.assigned_horizon != horizon
                 ):
-                    beliefs = beliefs_of(self.runtime, _stats(session, record.id, net))
-                    vehicles = np.array(json.loads(plan.vehicles), dtype=np.int64)
-                    self._assign(session, net, beliefs, vehicles, horizon, fresh=False)
-        return record, net, horizon
+                    beliefs = beliefs_of(self.ctx.settings, store.stats(network_id, net))
+                    vehicles = np.array(plan.vehicles, dtype=np.int64)
+                    self._assign(store, net, beliefs, vehicles, horizon, fresh=False)
+        return net, horizon
 
     def assignment(self, vehicle_id: str) -> AssignmentPublic:
         """The vehicle's current order."""
-        _record, net, horizon = self.refresh()
-        with self.runtime.read_factory() as session:
-            order = session.get(Assignment, vehicle_id)
+        net, horizon = self.refresh()
+        with self.stores.read() as store:
+            order = store.order(vehicle_id)
             if order is None:
-                if session.get(Vehicle, vehicle_id) is None:
+                if store.vehicle(vehicle_id) is None:
                     raise NotFound(f"no vehicle {vehicle_id!r}", field="vehicle_id")
-                return self._public(vehicle_id, horizon, "idle", None, [], 0, net)
+                return self._public(vehicle_id, horizon, "idle", None, (), 0, net)
             return self._public(
                 vehicle_id,
                 order.horizon,
                 order.kind,
                 order.node_index,
-                json.loads(order.route),
+                order.route,
                 order.version,
                 net,
             )
+
+    def assignments(self, *, known: Mapping[str, int] | None = None) -> list[AssignmentPublic]:
+        """Every vehicle's current order, by vehicle id.
+
+        With `known` (vehicle id -> version), only the orders whose version differs.
+        """
+        net, horizon = self.refresh()
+        with self.stores.read() as store:
+            orders = store.orders()
+            out = []
+            for v in store.vehicles():
+                o = orders.get(v.id)
+                version = 0 if o is None else o.version
+                if known is not None and known.get(v.id) == version:
+                    continue
+                if o is None:
+                    out.append(self._public(v.id, horizon, "idle", None, (), 0, net))
+                else:
+                    out.append(
+                        self._public(v.id, o.horizon, o.kind, o.node_index, o.route, o.version, net)
+                    )
+            return out
 
     def _public(
         self,
@@ -361,7 +292,7 @@ class Dispatcher:
         horizon: int,
         kind: str,
         node: int | None,
-        route: list[int],
+        route: tuple[int, ...],
         version: int,
         net: Network,
     ) -> AssignmentPublic:
@@ -377,8 +308,8 @@ class Dispatcher:
         )
 
     def plan(self) -> PlanPublic:
-        plan, _record, net, horizon = self.ensure_plan()
-        counts = json.loads(plan.vehicles)
+        plan, _network_id, net, horizon = self.ensure_plan()
+        counts = plan.vehicles
         return PlanPublic(
             horizon=horizon,
             horizon_start=horizon * self.horizon_s,
@@ -392,13 +323,13 @@ class Dispatcher:
 
     # -- posterior reads -----------------------------------------------------------------
 
-    def _beliefs(self, session: Session) -> tuple[Network, _Stats, Beliefs]:
-        record, net = self.runtime.networks.current(session)
-        stats = _stats(session, record.id, net)
-        return net, stats, beliefs_of(self.runtime, stats)
+    def _beliefs(self, store: Store) -> tuple[Network, Stats, Beliefs]:
+        network_id, net = store.current_network()
+        stats = store.stats(network_id, net)
+        return net, stats, beliefs_of(self.ctx.settings, stats)
 
-    def link_posteriors(self, session: Session) -> list[LinkPosteriorPublic]:
-        net, stats, bel = self._beliefs(session)
+    def link_posteriors(self, store: Store) -> list[LinkPosteriorPublic]:
+        net, stats, bel = self._beliefs(store)
         mean, var = gamma_mean_var(bel.link_alpha, bel.link_beta)
         return [
             LinkPosteriorPublic(
@@ -413,8 +344,8 @@ class Dispatcher:
             for i in range(net.n_links)
         ]
 
-    def node_posteriors(self, session: Session) -> list[NodePosteriorPublic]:
-        net, stats, bel = self._beliefs(session)
+    def node_posteriors(self, store: Store) -> list[NodePosteriorPublic]:
+        net, stats, bel = self._beliefs(store)
         alpha, beta = bel.node_rates(net.link_origin)
         mean, var = gamma_mean_var(alpha, beta)
         a, b = bel.node_a, bel.node_b
@@ -436,8 +367,8 @@ class Dispatcher:
             for i in range(net.n_nodes)
         ]
 
-    def forecast(self, session: Session, node_id: str, max_count: int) -> ForecastPublic:
-        net, _, bel = self._beliefs(session)
+    def forecast(self, store: Store, node_id: str, max_count: int) -> ForecastPublic:
+        net, _, bel = self._beliefs(store)
         try:
             n = net.node_index(node_id)
         except ValueError:

@@ -13,7 +13,7 @@ from app.errors import Invalid
 from app.models import Assignment, LinkStat, NetworkRecord, NodeStat, Vehicle
 from app.network.schemas import NetworkCreate, NetworkPublic
 from app.runtime import Runtime
-from app.vehicles.service import bump_fleet
+from app.store.sql import SqlStore
 
 __all__ = ["load_network", "public"]
 
@@ -53,7 +53,7 @@ def load_network(
     )
     session.execute(delete(Assignment))
     session.execute(update(Vehicle).values(node_index=None))
-    bump_fleet(session)
+    SqlStore(session, runtime.networks).bump_fleet()
     session.flush()
     return record
 

@@ -8,6 +8,7 @@ from app.deps import RuntimeDep, SessionDep, VehicleDep
 from app.errors import Conflict, Forbidden, NotFound, TooLarge, Unauthorized, responses
 from app.observations import service
 from app.observations.schemas import BatchAck, BatchCreate
+from app.store.sql import SqlStore
 
 router = APIRouter(prefix="/v1/vehicles", tags=["observations"])
 
@@ -29,4 +30,4 @@ def post_observations(
     Applied whole or not at all; a retry with the same `seq` and body is acknowledged again and
     counted once, the same `seq` with a different body is 409.
     """
-    return service.ingest(session, runtime, vehicle, body)
+    return service.ingest(SqlStore(session, runtime.networks), runtime, vehicle.id, body)

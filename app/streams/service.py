@@ -26,6 +26,7 @@ from app.dispatching.service import Dispatcher
 from app.models import ServiceState, Vehicle
 from app.runtime import Runtime
 from app.security import hash_token, token_matches
+from app.store.sql import SqlStore
 
 __all__ = [
     "DashboardMessage",
@@ -229,8 +230,9 @@ def dashboard_message(
         plan = dispatcher.plan()
         with runtime.read_factory() as session:
             state = _read_state(session)
-            nodes = dispatcher.node_posteriors(session)
-            links = dispatcher.link_posteriors(session)
+            store = SqlStore(session, runtime.networks)
+            nodes = dispatcher.node_posteriors(store)
+            links = dispatcher.link_posteriors(store)
         if state.revision == before or attempt == attempts - 1:
             break
         before = state.revision

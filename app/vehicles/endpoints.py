@@ -6,6 +6,7 @@ from fastapi import APIRouter
 
 from app.deps import AdminDep, ReaderDep, ReadSessionDep, RuntimeDep, SessionDep
 from app.errors import TooLarge, Unauthorized, responses
+from app.store.sql import SqlStore
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleCreated, VehiclePublic
 
@@ -18,9 +19,11 @@ router = APIRouter(prefix="/v1/vehicles", tags=["vehicles"])
     response_model=VehicleCreated,
     responses=responses(Unauthorized, TooLarge),
 )
-def register_vehicle(body: VehicleCreate, session: SessionDep, _admin: AdminDep) -> VehicleCreated:
+def register_vehicle(
+    body: VehicleCreate, session: SessionDep, runtime: RuntimeDep, _admin: AdminDep
+) -> VehicleCreated:
     """Register a shuttle (admin); returns its id and bearer token."""
-    return service.register(session, body.name)
+    return service.register(SqlStore(session, runtime.networks), body.name)
 
 
 @router.get("", response_model=list[VehiclePublic], responses=responses(Unauthorized))

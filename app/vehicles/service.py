@@ -4,39 +4,25 @@ from __future__ import annotations
 
 import secrets
 
-from sqlalchemy import select, update
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.engine import Network
-from app.models import ServiceState, Vehicle
+from app.models import Vehicle
 from app.security import hash_token, new_token
+from app.store import Store
 from app.vehicles.schemas import VehicleCreated, VehiclePublic
 
-__all__ = ["bump_fleet", "fleet", "register"]
+__all__ = ["fleet", "public", "register"]
 
 
-def bump_fleet(session: Session) -> None:
-    """Mark the fleet changed, so that assignments are recomputed."""
-    session.execute(
-        update(ServiceState).values(
-            fleet_revision=ServiceState.fleet_revision + 1, revision=ServiceState.revision + 1
-        )
-    )
-
-
-def register(session: Session, name: str) -> VehicleCreated:
+def register(store: Store, name: str) -> VehicleCreated:
+    """Register a shuttle: a fresh id and bearer token (only its hash is stored)."""
     token = new_token()
-    vehicle = Vehicle(
-        id="v" + secrets.token_hex(6),
-        name=name,
-        token_hash=hash_token(token),
-        state="free",
-        revision=0,
-    )
-    session.add(vehicle)
-    bump_fleet(session)
-    session.flush()
-    return VehicleCreated(id=vehicle.id, name=name, token=token)
+    vehicle_id = "v" + secrets.token_hex(6)
+    store.add_vehicle(vehicle_id, name, hash_token(token))
+    store.bump_fleet()
+    return VehicleCreated(id=vehicle_id, name=name, token=token)
 
 
 def public(vehicle: Vehicle, net: Network) -> VehiclePublic:

@@ -1,0 +1,202 @@
+"""Storage behind the dispatcher: one protocol, a SQL and an in-memory implementation.
+
+The services (:mod:`app.observations.service`, :mod:`app.vehicles.service`,
+:mod:`app.dispatching.service`) hold all the logic and talk to storage only through
+:class:`Store`, one object per transaction.  :class:`~app.store.sql.SqlStore` is the service's
+(SQLite or PostgreSQL through SQLAlchemy); :class:`~app.store.memory.MemoryStore` keeps the same
+tables in Python objects, for simulations that run the dispatcher in process.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from app.engine import Network
+from app.observability import Metrics
+from app.observations.delta import Delta
+from app.settings import Settings
+
+__all__ = [
+    "Context",
+    "OrderRow",
+    "PlanRow",
+    "StateRow",
+    "Stats",
+    "Store",
+    "Stores",
+    "VehicleRow",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleRow:
+    """A shuttle's last reported state."""
+
+    id: str
+    state: str
+    node_index: int | None
+    state_time: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class OrderRow:
+    """A vehicle's current assignment; `version` grows with every change."""
+
+    vehicle_id: str
+    horizon: int
+    kind: str
+    node_index: int | None
+    route: tuple[int, ...]
+    version: int
+
+
+@dataclass(frozen=True, slots=True)
+class PlanRow:
+    """The plan of one horizon (``status`` "computing" while a worker holds the claim)."""
+
+    id: int
+    network_id: int
+    horizon: int
+    status: str
+    planner: str
+    eta: float | None
+    vehicles: tuple[int, ...]
+    objective: float
+    compute_ms: float
+    n_vehicles: int
+
+
+@dataclass(frozen=True, slots=True)
+class StateRow:
+    """The service's clock and revision counters."""
+
+    clock: float
+    started: bool
+    revision: int
+    fleet_revision: int
+    assigned_revision: int
+    assigned_horizon: int
+
+
+@dataclass(frozen=True, slots=True)
+class Stats:
+    """Sufficient statistics of every link and node of a network (window in seconds)."""
+
+    pedestrians: np.ndarray
+    window_s: np.ndarray
+    customers: np.ndarray
+    non_customers: np.ndarray
+
+
+class Store(Protocol):
+    """The tables the services read and write, inside one transaction."""
+
+    # -- clock and network
+    def state(self) -> StateRow: ...
+    def current_network(self) -> tuple[int, Network]: ...
+
+    # -- the event log and statistics
+    def batch(self, vehicle_id: str, seq: int) -> tuple[str, int] | None:
+        """(digest, observations) of an accepted batch, or None."""
+        ...
+
+    def log_batch(
+        self,
+        *,
+        vehicle_id: str,
+        seq: int,
+        digest: str,
+        body: str,
+        network_id: int,
+        event_time: float,
+        n_observations: int,
+    ) -> bool:
+        """Append a batch to the log; False if (vehicle, seq) is already there."""
+        ...
+
+    def add_stats(self, network_id: int, delta: Delta) -> None:
+        """Add `delta` to the statistics, safely under concurrent writers."""
+        ...
+
+    def advance(self, event_time: float, *, fleet_changed: bool) -> float:
+        """Move the clock to at least `event_time`, bump the revisions; returns the clock."""
+        ...
+
+    def stats(self, network_id: int, net: Network) -> Stats: ...
+
+    # -- vehicles
+    def add_vehicle(self, vehicle_id: str, name: str, token_hash: str) -> None: ...
+    def bump_fleet(self) -> None: ...
+    def vehicle(self, vehicle_id: str, *, for_update: bool = False) -> VehicleRow | None: ...
+    def move_vehicle(
+        self,
+        vehicle_id: str,
+        *,
+        state: str,
+        node_index: int,
+        time: float,
+        x: float | None,
+        y: float | None,
+    ) -> None: ...
+    def vehicles(self) -> list[VehicleRow]:
+        """Every vehicle, ordered by id."""
+        ...
+
+    def free_placed_count(self) -> int: ...
+
+    # -- assignments
+    def order(self, vehicle_id: str) -> OrderRow | None: ...
+    def orders(self) -> dict[str, OrderRow]: ...
+    def put_order(self, order: OrderRow) -> None: ...
+    def mark_assigned(self, horizon: int) -> None:
+        """Record that assignments are current for the fleet revision and `horizon`."""
+        ...
+
+    # -- plans
+    def plan(self, network_id: int, horizon: int) -> PlanRow | None: ...
+    def claim_plan(self, network_id: int, horizon: int, planner: str, eta: float | None) -> bool:
+        """Create the horizon's plan row as "computing"; False if it exists."""
+        ...
+
+    def reclaim_plan(self, plan_id: int, n_vehicles: int) -> bool:
+        """Set a done plan made for `n_vehicles` back to "computing"; False if changed."""
+        ...
+
+    def release_plan(self, network_id: int, horizon: int) -> None: ...
+    def finish_plan(
+        self,
+        network_id: int,
+        horizon: int,
+        *,
+        vehicles: tuple[int, ...],
+        objective: float,
+        expected: tuple[float, ...],
+        compute_ms: float,
+        n_vehicles: int,
+    ) -> None: ...
+
+
+class Stores(Protocol):
+    """Opens transactions: ``with stores.write() as store: ...`` commits or rolls back."""
+
+    def write(self) -> AbstractContextManager[Store]: ...
+    def read(self) -> AbstractContextManager[Store]: ...
+
+
+class Context(Protocol):
+    """What the services need from the process that runs them."""
+
+    @property
+    def settings(self) -> Settings: ...
+    @property
+    def metrics(self) -> Metrics: ...
+    @property
+    def stores(self) -> Stores: ...
+
+
+TrueCounts = Callable[[int], dict[str, int]]

@@ -1,0 +1,303 @@
+"""An in-memory store: the service's tables as Python objects, for in-process simulation.
+
+Nothing is persisted.  Transactions are serialised by one lock; every write records how to undo
+itself, and a write transaction that raises is rolled back by replaying its undo log, so
+"applied whole or not at all" holds here too.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from app.engine import Network
+from app.observations.delta import Delta
+from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
+
+__all__ = ["MemoryStore", "MemoryStores"]
+
+_SCALARS = frozenset(
+    {
+        "clock",
+        "started",
+        "revision",
+        "fleet_revision",
+        "assigned_revision",
+        "assigned_horizon",
+        "next_plan_id",
+    }
+)
+
+
+@dataclass
+class _Tables:
+    network: Network
+    network_id: int = 1
+    clock: float = 0.0
+    started: bool = False
+    revision: int = 0
+    fleet_revision: int = 0
+    assigned_revision: int = -1
+    assigned_horizon: int = -1
+    batches: dict[tuple[str, int], tuple[str, int]] = field(default_factory=dict)
+    pedestrians: Counter[int] = field(default_factory=Counter)
+    window_us: Counter[int] = field(default_factory=Counter)
+    customers: Counter[int] = field(default_factory=Counter)
+    non_customers: Counter[int] = field(default_factory=Counter)
+    hails: Counter[tuple[int, int]] = field(default_factory=Counter)
+    vehicles: dict[str, VehicleRow] = field(default_factory=dict)
+    positions: dict[str, tuple[float, float]] = field(default_factory=dict)
+    orders: dict[str, OrderRow] = field(default_factory=dict)
+    plans: dict[int, PlanRow] = field(default_factory=dict)
+    next_plan_id: int = 1
+
+
+class MemoryStore:
+    """:class:`app.store.Store` over in-memory tables."""
+
+    def __init__(self, tables: _Tables, undo: list[Callable[[], None]] | None = None) -> None:
+        self._t = tables
+        self._undo = undo if undo is not None else []
+
+    def _keep(self, table: dict[Any, Any], key: object) -> None:
+        """Record how to restore ``table[key]`` to what it is now."""
+        if key in table:
+            old = table[key]
+            self._undo.append(lambda: table.__setitem__(key, old))
+        else:
+            self._undo.append(lambda: table.pop(key, None))
+
+    def _keep_scalars(self) -> None:
+        t = self._t
+        saved = {f.name: getattr(t, f.name) for f in fields(t) if f.name in _SCALARS}
+
+        def restore() -> None:
+            for name, value in saved.items():
+                setattr(t, name, value)
+
+        self._undo.append(restore)
+
+    # -- clock and network
+
+    def state(self) -> StateRow:
+        t = self._t
+        return StateRow(
+            t.clock,
+            t.started,
+            t.revision,
+            t.fleet_revision,
+            t.assigned_revision,
+            t.assigned_horizon,
+        )
+
+    def current_network(self) -> tuple[int, Network]:
+        return self._t.network_id, self._t.network
+
+    # -- the event log and statistics
+
+    def batch(self, vehicle_id: str, seq: int) -> tuple[str, int] | None:
+        return self._t.batches.get((vehicle_id, seq))
+
+    def log_batch(
+        self,
+        *,
+        vehicle_id: str,
+        seq: int,
+        digest: str,
+        body: str,
+        network_id: int,
+        event_time: float,
+        n_observations: int,
+    ) -> bool:
+        key = (vehicle_id, seq)
+        if key in self._t.batches:
+            return False
+        self._keep(self._t.batches, key)
+        self._t.batches[key] = (digest, n_observations)
+        return True
+
+    def add_stats(self, network_id: int, delta: Delta) -> None:
+        t = self._t
+        for table, d in (
+            (t.pedestrians, delta.link_pedestrians),
+            (t.window_us, delta.link_window_us),
+            (t.customers, delta.node_customers),
+            (t.non_customers, delta.node_non_customers),
+            (t.hails, delta.hails),
+        ):
+            for key in d:
+                self._keep(table, key)
+        t.pedestrians.update(delta.link_pedestrians)
+        t.window_us.update(delta.link_window_us)
+        t.customers.update(delta.node_customers)
+        t.non_customers.update(delta.node_non_customers)
+        t.hails.update(delta.hails)
+
+    def advance(self, event_time: float, *, fleet_changed: bool) -> float:
+        self._keep_scalars()
+        t = self._t
+        t.clock = max(t.clock, event_time)
+        t.started = True
+        t.revision += 1
+        t.fleet_revision += int(fleet_changed)
+        return t.clock
+
+    def stats(self, network_id: int, net: Network) -> Stats:
+        t = self._t
+        ped = np.zeros(net.n_links)
+        win = np.zeros(net.n_links)
+        for i, p in t.pedestrians.items():
+            ped[i] = p
+        for i, w in t.window_us.items():
+            win[i] = w / 1e6
+        cus = np.zeros(net.n_nodes)
+        non = np.zeros(net.n_nodes)
+        for i, c in t.customers.items():
+            cus[i] = c
+        for i, n in t.non_customers.items():
+            non[i] = n
+        return Stats(ped, win, cus, non)
+
+    def hails(self) -> dict[tuple[int, int], int]:
+        """Hails served per (node index, horizon)."""
+        return dict(self._t.hails)
+
+    # -- vehicles
+
+    def add_vehicle(self, vehicle_id: str, name: str, token_hash: str) -> None:
+        self._keep(self._t.vehicles, vehicle_id)
+        self._t.vehicles[vehicle_id] = VehicleRow(vehicle_id, "free", None, None)
+
+    def bump_fleet(self) -> None:
+        self._keep_scalars()
+        self._t.fleet_revision += 1
+        self._t.revision += 1
+
+    def vehicle(self, vehicle_id: str, *, for_update: bool = False) -> VehicleRow | None:
+        return self._t.vehicles.get(vehicle_id)
+
+    def move_vehicle(
+        self,
+        vehicle_id: str,
+        *,
+        state: str,
+        node_index: int,
+        time: float,
+        x: float | None,
+        y: float | None,
+    ) -> None:
+        self._keep(self._t.vehicles, vehicle_id)
+        self._t.vehicles[vehicle_id] = VehicleRow(vehicle_id, state, node_index, time)
+        if x is not None and y is not None:
+            self._keep(self._t.positions, vehicle_id)
+            self._t.positions[vehicle_id] = (x, y)
+
+    def vehicles(self) -> list[VehicleRow]:
+        return [self._t.vehicles[k] for k in sorted(self._t.vehicles)]
+
+    def free_placed_count(self) -> int:
+        return sum(
+            v.node_index is not None and v.state == "free" for v in self._t.vehicles.values()
+        )
+
+    # -- assignments
+
+    def order(self, vehicle_id: str) -> OrderRow | None:
+        return self._t.orders.get(vehicle_id)
+
+    def orders(self) -> dict[str, OrderRow]:
+        return dict(self._t.orders)
+
+    def put_order(self, order: OrderRow) -> None:
+        self._keep(self._t.orders, order.vehicle_id)
+        self._t.orders[order.vehicle_id] = order
+
+    def mark_assigned(self, horizon: int) -> None:
+        self._keep_scalars()
+        t = self._t
+        t.assigned_revision = t.fleet_revision
+        t.assigned_horizon = horizon
+        t.revision += 1
+
+    # -- plans
+
+    def plan(self, network_id: int, horizon: int) -> PlanRow | None:
+        return self._t.plans.get(horizon)
+
+    def claim_plan(self, network_id: int, horizon: int, planner: str, eta: float | None) -> bool:
+        t = self._t
+        if horizon in t.plans:
+            return False
+        self._keep(t.plans, horizon)
+        self._keep_scalars()
+        t.plans[horizon] = PlanRow(
+            t.next_plan_id, network_id, horizon, "computing", planner, eta, (), 0.0, 0.0, 0
+        )
+        t.next_plan_id += 1
+        return True
+
+    def reclaim_plan(self, plan_id: int, n_vehicles: int) -> bool:
+        for h, p in self._t.plans.items():
+            if p.id == plan_id and p.status == "done" and p.n_vehicles == n_vehicles:
+                self._keep(self._t.plans, h)
+                self._t.plans[h] = replace(p, status="computing")
+                return True
+        return False
+
+    def release_plan(self, network_id: int, horizon: int) -> None:
+        p = self._t.plans.get(horizon)
+        if p is not None and p.status == "computing":
+            self._keep(self._t.plans, horizon)
+            del self._t.plans[horizon]
+
+    def finish_plan(
+        self,
+        network_id: int,
+        horizon: int,
+        *,
+        vehicles: tuple[int, ...],
+        objective: float,
+        expected: tuple[float, ...],
+        compute_ms: float,
+        n_vehicles: int,
+    ) -> None:
+        p = self._t.plans[horizon]
+        self._keep(self._t.plans, horizon)
+        self._t.plans[horizon] = replace(
+            p,
+            status="done",
+            vehicles=vehicles,
+            objective=objective,
+            compute_ms=compute_ms,
+            n_vehicles=n_vehicles,
+        )
+
+
+class MemoryStores:
+    """Transactions over one set of in-memory tables, holding one network."""
+
+    def __init__(self, network: Network) -> None:
+        self._tables = _Tables(network)
+        self._lock = threading.RLock()
+
+    @contextmanager
+    def write(self) -> Iterator[MemoryStore]:
+        with self._lock:
+            undo: list[Callable[[], None]] = []
+            try:
+                yield MemoryStore(self._tables, undo)
+            except BaseException:
+                for step in reversed(undo):
+                    step()
+                raise
+
+    @contextmanager
+    def read(self) -> Iterator[MemoryStore]:
+        with self._lock:
+            yield MemoryStore(self._tables)

@@ -1,0 +1,431 @@
+"""The service's store: SQLAlchemy Core statements on one session's transaction.
+
+Statistics are added in SQL (``x = x + d``), so concurrent batches all count; statements are
+built once (they only take bound parameters) and run on the session's connection, which skips
+the ORM's per-statement bookkeeping on the hot paths.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+from sqlalchemy import CursorResult, bindparam, case, delete, func, insert, select, update
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.engine import Network
+from app.models import (
+    Assignment,
+    Batch,
+    HailCount,
+    LinkStat,
+    NodeStat,
+    PlanRecord,
+    ServiceState,
+    Vehicle,
+)
+from app.observations.delta import Delta
+from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
+
+__all__ = ["SqlStore", "SqlStores"]
+
+_STATE = select(
+    ServiceState.clock,
+    ServiceState.started,
+    ServiceState.revision,
+    ServiceState.fleet_revision,
+    ServiceState.assigned_revision,
+    ServiceState.assigned_horizon,
+).where(ServiceState.id == 1)
+_EXISTING = select(Batch.digest, Batch.n_observations).where(
+    Batch.vehicle_id == bindparam("b_vehicle"), Batch.seq == bindparam("b_seq")
+)
+_ADVANCE = (
+    update(ServiceState)
+    .where(ServiceState.id == 1)
+    .values(
+        clock=case(
+            (ServiceState.clock < bindparam("b_time"), bindparam("b_time")),
+            else_=ServiceState.clock,
+        ),
+        started=True,
+        revision=ServiceState.revision + 1,
+        fleet_revision=ServiceState.fleet_revision + bindparam("b_fleet"),
+    )
+    .returning(ServiceState.clock)
+)
+_BUMP_FLEET = (
+    update(ServiceState)
+    .where(ServiceState.id == 1)
+    .values(fleet_revision=ServiceState.fleet_revision + 1, revision=ServiceState.revision + 1)
+)
+_VEHICLE = select(Vehicle.id, Vehicle.state, Vehicle.node_index, Vehicle.state_time)
+_MOVE = (
+    update(Vehicle)
+    .where(Vehicle.id == bindparam("b_id"))
+    .values(
+        state=bindparam("b_state"),
+        node_index=bindparam("b_node"),
+        state_time=bindparam("b_time"),
+        revision=Vehicle.revision + 1,
+    )
+)
+_MOVE_XY = _MOVE.values(x=bindparam("b_x"), y=bindparam("b_y"))
+_LINKS = (
+    update(LinkStat)
+    .where(LinkStat.network_id == bindparam("b_net"), LinkStat.link_index == bindparam("b_i"))
+    .values(
+        pedestrians=LinkStat.pedestrians + bindparam("b_p"),
+        window_us=LinkStat.window_us + bindparam("b_w"),
+    )
+)
+_NODES = (
+    update(NodeStat)
+    .where(NodeStat.network_id == bindparam("b_net"), NodeStat.node_index == bindparam("b_i"))
+    .values(
+        customers=NodeStat.customers + bindparam("b_c"),
+        non_customers=NodeStat.non_customers + bindparam("b_n"),
+    )
+)
+_BATCH_COLUMNS = (
+    "vehicle_id",
+    "seq",
+    "digest",
+    "body",
+    "network_id",
+    "event_time",
+    "n_observations",
+)
+_INSERT_BATCH = {
+    # Not ``rowcount`` afterwards: with RETURNING (implicit for the key) drivers report -1.
+    name: dialect.insert(Batch)
+    .values({c: bindparam(f"b_{c}") for c in _BATCH_COLUMNS})
+    .on_conflict_do_nothing()
+    .returning(Batch.id)
+    for name, dialect in (("postgresql", postgresql), ("sqlite", sqlite))
+}
+_ORDER_COLUMNS = (
+    Assignment.vehicle_id,
+    Assignment.horizon,
+    Assignment.kind,
+    Assignment.node_index,
+    Assignment.route,
+    Assignment.version,
+)
+
+
+def _order(row: Any) -> OrderRow:
+    return OrderRow(row[0], row[1], row[2], row[3], tuple(json.loads(row[4])), row[5])
+
+
+def _plan(p: PlanRecord) -> PlanRow:
+    return PlanRow(
+        id=p.id,
+        network_id=p.network_id,
+        horizon=p.horizon,
+        status=p.status,
+        planner=p.planner,
+        eta=p.eta,
+        vehicles=tuple(json.loads(p.vehicles)),
+        objective=p.objective,
+        compute_ms=p.compute_ms,
+        n_vehicles=p.n_vehicles,
+    )
+
+
+class SqlStore:
+    """:class:`app.store.Store` on `session`, whose transaction the caller owns."""
+
+    def __init__(self, session: Session, networks: Any) -> None:
+        self.session = session
+        self._networks = networks  # app.runtime.NetworkCache
+
+    @property
+    def _conn(self) -> Any:
+        return self.session.connection()
+
+    def _dialect(self) -> str:
+        return self.session.get_bind().dialect.name
+
+    # -- clock and network
+
+    def state(self) -> StateRow:
+        row = self._conn.execute(_STATE).first()
+        assert row is not None, "service_state is created by the first migration's seed"
+        return StateRow(float(row[0]), bool(row[1]), row[2], row[3], row[4], row[5])
+
+    def current_network(self) -> tuple[int, Network]:
+        record, net = self._networks.current(self.session)
+        return record.id, net
+
+    # -- the event log and statistics
+
+    def batch(self, vehicle_id: str, seq: int) -> tuple[str, int] | None:
+        row = self._conn.execute(_EXISTING, {"b_vehicle": vehicle_id, "b_seq": seq}).first()
+        return None if row is None else (row[0], row[1])
+
+    def log_batch(self, **values: Any) -> bool:
+        stmt = _INSERT_BATCH[self._dialect()]
+        params = {f"b_{c}": values[c] for c in _BATCH_COLUMNS}
+        return self._conn.execute(stmt, params).first() is not None
+
+    def add_stats(self, network_id: int, delta: Delta) -> None:
+        conn = self._conn
+        if delta.link_pedestrians or delta.link_window_us:
+            links = sorted(set(delta.link_pedestrians) | set(delta.link_window_us))
+            conn.execute(
+                _LINKS,
+                [
+                    {
+                        "b_net": network_id,
+                        "b_i": i,
+                        "b_p": delta.link_pedestrians[i],
+                        "b_w": delta.link_window_us[i],
+                    }
+                    for i in links
+                ],
+            )
+        if delta.node_customers or delta.node_non_customers:
+            nodes = sorted(set(delta.node_customers) | set(delta.node_non_customers))
+            conn.execute(
+                _NODES,
+                [
+                    {
+                        "b_net": network_id,
+                        "b_i": i,
+                        "b_c": delta.node_customers[i],
+                        "b_n": delta.node_non_customers[i],
+                    }
+                    for i in nodes
+                ],
+            )
+        insert_ = postgresql.insert if self._dialect() == "postgresql" else sqlite.insert
+        for (node, horizon), served in sorted(delta.hails.items()):
+            stmt = insert_(HailCount).values(
+                network_id=network_id, node_index=node, horizon=horizon, served=served
+            )
+            stmt = stmt.on_conflict_do_update(
+                index_elements=["network_id", "node_index", "horizon"],
+                set_={"served": HailCount.served + stmt.excluded.served},
+            )
+            conn.execute(stmt)
+
+    def advance(self, event_time: float, *, fleet_changed: bool) -> float:
+        params = {"b_time": event_time, "b_fleet": 1 if fleet_changed else 0}
+        return float(self._conn.execute(_ADVANCE, params).scalar_one())
+
+    def stats(self, network_id: int, net: Network) -> Stats:
+        ped = np.zeros(net.n_links)
+        win = np.zeros(net.n_links)
+        for i, p, w in self._conn.execute(
+            select(LinkStat.link_index, LinkStat.pedestrians, LinkStat.window_us).where(
+                LinkStat.network_id == network_id
+            )
+        ):
+            ped[i], win[i] = p, w / 1e6
+        cus = np.zeros(net.n_nodes)
+        non = np.zeros(net.n_nodes)
+        for i, c, n in self._conn.execute(
+            select(NodeStat.node_index, NodeStat.customers, NodeStat.non_customers).where(
+                NodeStat.network_id == network_id
+            )
+        ):
+            cus[i], non[i] = c, n
+        return Stats(ped, win, cus, non)
+
+    # -- vehicles
+
+    def add_vehicle(self, vehicle_id: str, name: str, token_hash: str) -> None:
+        self._conn.execute(
+            insert(Vehicle).values(
+                id=vehicle_id, name=name, token_hash=token_hash, state="free", revision=0
+            )
+        )
+
+    def bump_fleet(self) -> None:
+        self._conn.execute(_BUMP_FLEET)
+
+    def vehicle(self, vehicle_id: str, *, for_update: bool = False) -> VehicleRow | None:
+        stmt = _VEHICLE.where(Vehicle.id == vehicle_id)
+        if for_update:
+            # FOR NO KEY UPDATE: the lock the UPDATE takes anyway; a plain FOR UPDATE would
+            # conflict with the key-share lock that inserting a batch (its foreign key) holds.
+            # A no-op on SQLite, whose writers are serialized.
+            stmt = stmt.with_for_update(key_share=True)
+        row = self._conn.execute(stmt).first()
+        return None if row is None else VehicleRow(row[0], row[1], row[2], row[3])
+
+    def move_vehicle(
+        self,
+        vehicle_id: str,
+        *,
+        state: str,
+        node_index: int,
+        time: float,
+        x: float | None,
+        y: float | None,
+    ) -> None:
+        params: dict[str, Any] = {
+            "b_id": vehicle_id,
+            "b_time": time,
+            "b_state": state,
+            "b_node": node_index,
+        }
+        if x is not None and y is not None:
+            params.update(b_x=x, b_y=y)
+            self._conn.execute(_MOVE_XY, params)
+        else:
+            self._conn.execute(_MOVE, params)
+        # ORM objects of this vehicle loaded earlier are behind the row now.
+        for obj in list(self.session.identity_map.values()):
+            if isinstance(obj, Vehicle) and obj.id == vehicle_id:
+                self.session.expire(obj)
+
+    def vehicles(self) -> list[VehicleRow]:
+        return [VehicleRow(*row) for row in self._conn.execute(_VEHICLE.order_by(Vehicle.id))]
+
+    def free_placed_count(self) -> int:
+        return int(
+            self._conn.execute(
+                select(func.count())
+                .select_from(Vehicle)
+                .where(Vehicle.node_index.is_not(None), Vehicle.state == "free")
+            ).scalar_one()
+        )
+
+    # -- assignments
+
+    def order(self, vehicle_id: str) -> OrderRow | None:
+        row = self._conn.execute(
+            select(*_ORDER_COLUMNS).where(Assignment.vehicle_id == vehicle_id)
+        ).first()
+        return None if row is None else _order(row)
+
+    def orders(self) -> dict[str, OrderRow]:
+        return {row[0]: _order(row) for row in self._conn.execute(select(*_ORDER_COLUMNS))}
+
+    def put_order(self, order: OrderRow) -> None:
+        values = {
+            "horizon": order.horizon,
+            "kind": order.kind,
+            "node_index": order.node_index,
+            "route": json.dumps(list(order.route)),
+            "version": order.version,
+        }
+        if order.version == 1:
+            self._conn.execute(insert(Assignment).values(vehicle_id=order.vehicle_id, **values))
+        else:
+            self._conn.execute(
+                update(Assignment).where(Assignment.vehicle_id == order.vehicle_id).values(values)
+            )
+
+    def mark_assigned(self, horizon: int) -> None:
+        self._conn.execute(
+            update(ServiceState)
+            .where(ServiceState.id == 1)
+            .values(
+                assigned_revision=ServiceState.fleet_revision,
+                assigned_horizon=horizon,
+                revision=ServiceState.revision + 1,
+            )
+        )
+
+    # -- plans
+
+    def plan(self, network_id: int, horizon: int) -> PlanRow | None:
+        record = self.session.scalars(
+            select(PlanRecord).where(
+                PlanRecord.network_id == network_id, PlanRecord.horizon == horizon
+            )
+        ).first()
+        return None if record is None else _plan(record)
+
+    def claim_plan(self, network_id: int, horizon: int, planner: str, eta: float | None) -> bool:
+        try:
+            with self.session.begin_nested():
+                self.session.add(
+                    PlanRecord(
+                        network_id=network_id,
+                        horizon=horizon,
+                        status="computing",
+                        planner=planner,
+                        eta=eta,
+                    )
+                )
+        except IntegrityError:
+            return False
+        return True
+
+    def reclaim_plan(self, plan_id: int, n_vehicles: int) -> bool:
+        result: CursorResult[Any] = self._conn.execute(
+            update(PlanRecord)
+            .where(
+                PlanRecord.id == plan_id,
+                PlanRecord.status == "done",
+                PlanRecord.n_vehicles == n_vehicles,
+            )
+            .values(status="computing")
+        )
+        return bool(result.rowcount)
+
+    def release_plan(self, network_id: int, horizon: int) -> None:
+        self._conn.execute(
+            delete(PlanRecord).where(
+                PlanRecord.network_id == network_id,
+                PlanRecord.horizon == horizon,
+                PlanRecord.status == "computing",
+            )
+        )
+
+    def finish_plan(
+        self,
+        network_id: int,
+        horizon: int,
+        *,
+        vehicles: tuple[int, ...],
+        objective: float,
+        expected: tuple[float, ...],
+        compute_ms: float,
+        n_vehicles: int,
+    ) -> None:
+        self._conn.execute(
+            update(PlanRecord)
+            .where(PlanRecord.network_id == network_id, PlanRecord.horizon == horizon)
+            .values(
+                status="done",
+                vehicles=json.dumps(list(vehicles)),
+                objective=objective,
+                expected=json.dumps(list(expected)),
+                compute_ms=compute_ms,
+                n_vehicles=n_vehicles,
+            )
+        )
+
+
+class SqlStores:
+    """Write and read transactions of the service's database."""
+
+    def __init__(
+        self,
+        session_factory: sessionmaker[Session],
+        read_factory: sessionmaker[Session],
+        networks: Any,
+    ) -> None:
+        self._write = session_factory
+        self._read = read_factory
+        self._networks = networks
+
+    @contextmanager
+    def write(self) -> Iterator[SqlStore]:
+        with self._write.begin() as session:
+            yield SqlStore(session, self._networks)
+
+    @contextmanager
+    def read(self) -> Iterator[SqlStore]:
+        with self._read() as session:
+            yield SqlStore(session, self._networks)
