@@ -81,6 +81,23 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
             f"| chance-constrained, eta {key} | {_ms(r['served_fraction'])} | "
             f"{_ms(r['max_cost'])} |"
         )
+    if "waiting_vehicles" in ride["sensing"]:
+        lines += [
+            "",
+            "Diagnostics of the plans (mean ± std over runs): vehicles the plan kept waiting "
+            "per horizon, and the share of them waiting at an origin of a customer-carrying "
+            "route.",
+            "",
+            "| planner | waiting vehicles per horizon | share at customer origins |",
+            "| --- | --- | --- |",
+        ]
+        rows = [(_NAMES[n], ride[n]) for n in ("sensing", "expected_value", "oracle")]
+        rows += [(f"chance-constrained, eta {k}", r) for k, r in ride["chance_constrained"].items()]
+        for name, r in rows:
+            lines.append(
+                f"| {name} | {_ms(r['waiting_vehicles'])} | "
+                f"{_ms(r['waiting_at_customer_origins'])} |"
+            )
     lines += [
         "",
         f"### Chance-constrained at eta {eta:g} against the paper",

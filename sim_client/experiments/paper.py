@@ -60,6 +60,8 @@ ESTIMATION_STRATEGIES: Final[tuple[str, ...]] = (
 )
 _BASELINES: Final[tuple[str, ...]] = ("sensing", "expected_value", "oracle")
 _SCENARIOS: Final[tuple[str, ...]] = ("paper-campus",)
+# Optional per-episode diagnostics, summarised when every episode reports them.
+_DIAGNOSTICS: Final[tuple[str, ...]] = ("waiting_vehicles", "waiting_at_customer_origins")
 _EPISODE_KEYS: Final[tuple[str, ...]] = (
     "served_fraction",
     "max_cost",
@@ -265,7 +267,10 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     -------
     dict
         ``served_fraction``, ``max_cost``, ``customers``, ``served``, ``mse_times_s``,
-        ``mse`` and ``stationary_mse`` of the episode's :class:`EpisodeResult`.
+        ``mse`` and ``stationary_mse`` of the episode's :class:`EpisodeResult`, and two
+        diagnostics of its plans: ``waiting_vehicles`` (vehicles the plan keeps waiting,
+        mean over horizons) and ``waiting_at_customer_origins`` (the share of those waiting
+        at an origin of a customer-carrying route; NaN if none waited).
     """
     from sim_client.transports.inprocess import InProcessTransport
     from sim_client.world import World, paper_campus_scenario
@@ -284,7 +289,12 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         result = world.run(transport)
     finally:
         transport.close()
+    origins = {r.origin for r in scenario.routes if r.customer_fraction > 0.0}
+    waiting = [sum(plan.values()) for plan in result.plans]
+    at_origins = sum(v for plan in result.plans for n, v in plan.items() if n in origins)
     return {
+        "waiting_vehicles": float(np.mean(waiting)) if waiting else math.nan,
+        "waiting_at_customer_origins": at_origins / sum(waiting) if sum(waiting) else math.nan,
         "served_fraction": float(result.served_fraction),
         "max_cost": float(result.max_cost),
         "customers": int(result.customers),
@@ -388,8 +398,11 @@ def _aggregate(
         key = (planner, "" if eta is None else _eta_key(eta))
         return [float(r[name]) for r in by_config[key]]
 
+    diagnostics = [m for m in _DIAGNOSTICS if all(m in r for r in episodes)]
+
     def summary(planner: str, eta: float | None) -> dict[str, Any]:
-        return {m: _stats(metric(planner, eta, m)) for m in ("served_fraction", "max_cost")}
+        names = ("served_fraction", "max_cost", *diagnostics)
+        return {m: _stats(metric(planner, eta, m)) for m in names}
 
     out: dict[str, Any] = {}
     if "ride_hailing" in config.experiments:

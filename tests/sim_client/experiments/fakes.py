@@ -26,7 +26,10 @@ def _episode(spec: EpisodeSpec, base: dict[str, float]) -> dict[str, Any]:
     t = np.asarray(TIMES)
     scale = {"sensing": 3.0, "expected_value": 1.5, "chance_constrained": 1.4, "oracle": 2.0}
     mse = scale[spec.planner] / (1.0 + t / 600.0) + abs(noise)
+    waiting = {"sensing": 0.0, "oracle": 3.0}.get(spec.planner, 2.0)
     return {
+        "waiting_vehicles": waiting,
+        "waiting_at_customer_origins": float("nan") if waiting == 0.0 else 0.6 + noise,
         "served_fraction": served,
         "max_cost": 100.0 * (1.0 - served),
         "customers": 60,

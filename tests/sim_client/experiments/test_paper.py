@@ -165,6 +165,21 @@ def test_aggregates_are_the_episode_statistics() -> None:
     assert paired["diff_se"] == pytest.approx((cc - sensing).std(ddof=1) / np.sqrt(5))
 
 
+def _no_diagnostics(spec: EpisodeSpec) -> dict[str, Any]:
+    out = fake_episode(spec)
+    del out["waiting_vehicles"], out["waiting_at_customer_origins"]
+    return out
+
+
+def test_diagnostics_are_optional_and_skip_nan() -> None:
+    config = PaperConfig(runs=3, experiments=("ride_hailing",))
+    ride = run_paper(config, episode_fn=fake_episode)["ride_hailing"]
+    assert ride["oracle"]["waiting_vehicles"] == {"mean": 3.0, "std": 0.0, "n": 3}
+    assert ride["sensing"]["waiting_at_customer_origins"] == {"mean": None, "std": None, "n": 0}
+    bare = run_paper(config, episode_fn=_no_diagnostics)["ride_hailing"]
+    assert set(bare["oracle"]) == {"served_fraction", "max_cost"}
+
+
 def _bad_grid(spec: EpisodeSpec) -> dict[str, Any]:
     out = fake_episode(spec)
     if spec.run == 1:
