@@ -1,0 +1,173 @@
+"""The in-memory store behaves as the SQL store: the same service calls give the same answers.
+
+A scripted fleet (fixed ids, random but seeded reports) drives ``ingest`` and the
+``Dispatcher`` on both stores; every assignment, plan and posterior must agree exactly.  A
+write transaction that raises leaves the in-memory tables as they were.
+"""
+
+from __future__ import annotations
+
+import random
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.dispatching.service import Dispatcher
+from app.engine import Network
+from app.errors import Conflict, Invalid
+from app.main import create_app
+from app.observability import Metrics
+from app.observations.schemas import BatchCreate
+from app.observations.service import ingest
+from app.scenarios import paper_campus_network_data
+from app.settings import Settings
+from app.store import OrderRow
+from app.store.memory import MemoryStores
+from tests.conftest import make_settings
+
+VEHICLES = ("va", "vb", "vc", "vd")
+
+
+class _Memory:
+    def __init__(self, settings: Settings, net: Network) -> None:
+        self.settings = settings
+        self.metrics = Metrics()
+        self.stores = MemoryStores(net)
+
+
+def _script(net: Network, seed: int) -> list[tuple[str, dict[str, Any]]]:
+    """Reports of a wandering fleet: moves, link counts, node sightings, pickups, drop-offs."""
+    rng = random.Random(seed)
+    out: list[tuple[str, dict[str, Any]]] = []
+    seq = dict.fromkeys(VEHICLES, 0)
+    node = {v: rng.randrange(net.n_nodes) for v in VEHICLES}
+    serving = dict.fromkeys(VEHICLES, False)
+    for k in range(160):
+        v = VEHICLES[k % len(VEHICLES)]
+        t = 7.5 * k
+        seq[v] += 1
+        body: dict[str, Any] = {"seq": seq[v], "event_time": t}
+        if k >= len(VEHICLES):
+            link = int(rng.choice(list(net.out_links(node[v]))))
+            node[v] = int(net.link_destination[link])
+            body["link_counts"] = [
+                {
+                    "link": net.link_ids[link],
+                    "pedestrians": rng.randrange(4),
+                    "window_s": 12.5,
+                    "time": t,
+                }
+            ]
+            body["node_observations"] = [
+                {
+                    "node": net.node_ids[node[v]],
+                    "non_customers": rng.randrange(3),
+                    "window_s": 3.0,
+                    "time": t,
+                }
+            ]
+            if serving[v] and rng.random() < 0.4:
+                serving[v] = False
+                body["dropoffs"] = [{"node": net.node_ids[node[v]], "time": t}]
+            elif not serving[v] and rng.random() < 0.15:
+                serving[v] = True
+                body["pickups"] = [{"node": net.node_ids[node[v]], "time": t}]
+        body["status"] = {
+            "node": net.node_ids[node[v]],
+            "state": "serving" if serving[v] else "free",
+            "time": t,
+        }
+        out.append((v, body))
+    return out
+
+
+def _run(ctx: Any, script: list[tuple[str, dict[str, Any]]]) -> list[Any]:
+    with ctx.stores.write() as store:
+        for v in VEHICLES:
+            store.add_vehicle(v, v, "-")
+            store.bump_fleet()
+    dispatcher = Dispatcher(ctx)
+    seen: list[Any] = []
+    for v, body in script:
+        with ctx.stores.write() as store:
+            ack = ingest(store, ctx, v, BatchCreate.model_validate(body))
+        seen.append(ack.model_dump())
+        seen.append(dispatcher.assignment(v).model_dump())
+        if body["seq"] % 5 == 0:
+            seen.append([a.model_dump() for a in dispatcher.assignments()])
+            seen.append(dispatcher.plan().model_dump(exclude={"compute_ms"}))
+            with ctx.stores.read() as store:
+                seen.append([n.model_dump() for n in dispatcher.node_posteriors(store)])
+                seen.append([n.model_dump() for n in dispatcher.link_posteriors(store)])
+    return seen
+
+
+@pytest.mark.parametrize("planner", ["chance_constrained", "expected_value", "sensing"])
+def test_memory_store_answers_as_the_sql_store(database_url: str, planner: str) -> None:
+    settings = make_settings(database_url, planner=planner)
+    with TestClient(create_app(settings, migrate_on_start=False)) as client:
+        runtime = client.app.state.runtime  # type: ignore[attr-defined]
+        with runtime.stores.read() as store:
+            _id, net = store.current_network()
+        script = _script(net, seed=7)
+        sql = _run(runtime, script)
+    memory = _run(_Memory(settings, net), script)
+    assert len(sql) == len(memory)
+    for i, (a, b) in enumerate(zip(sql, memory, strict=True)):
+        assert a == b, f"step {i} differs"
+
+
+def _tables(stores: MemoryStores) -> Any:
+    t = stores._tables
+    return (
+        t.clock,
+        t.revision,
+        t.fleet_revision,
+        dict(t.batches),
+        dict(t.pedestrians),
+        dict(t.customers),
+        dict(t.vehicles),
+        dict(t.orders),
+        dict(t.plans),
+    )
+
+
+def test_a_failed_write_changes_nothing() -> None:
+    net = Network.from_dict(paper_campus_network_data(), route_links=5)
+    ctx = _Memory(Settings(database_url="sqlite://", admin_token="x"), net)
+    with ctx.stores.write() as store:
+        store.add_vehicle("va", "va", "-")
+        store.bump_fleet()
+    script = _script(net, seed=3)
+    for v, body in script[:12]:
+        if v == "va":
+            with ctx.stores.write() as store:
+                ingest(store, ctx, v, BatchCreate.model_validate(body))
+    Dispatcher(ctx).assignment("va")
+    before = _tables(ctx.stores)
+    body = {
+        "seq": 99,
+        "event_time": 500.0,
+        "link_counts": [
+            {"link": net.link_ids[0], "pedestrians": 3, "window_s": 5.0, "time": 500.0}
+        ],
+        "pickups": [{"node": net.node_ids[0], "time": 500.0}],
+        "status": {"node": net.node_ids[1], "state": "serving", "time": 500.0},
+    }
+    with pytest.raises(RuntimeError), ctx.stores.write() as store:
+        ingest(store, ctx, "va", BatchCreate.model_validate(body))
+        store.put_order(OrderRow("va", 9, "wait", 0, (), 99))
+        raise RuntimeError("fails after every write")
+    assert _tables(ctx.stores) == before
+    # The same batch then goes through whole, and a retry with another body is a conflict.
+    with ctx.stores.write() as store:
+        assert not ingest(store, ctx, "va", BatchCreate.model_validate(body)).duplicate
+    assert _tables(ctx.stores) != before
+    with pytest.raises(Conflict), ctx.stores.write() as store:
+        ingest(store, ctx, "va", BatchCreate.model_validate({**body, "event_time": 501.0}))
+    bad = {**body, "seq": 100, "pickups": [{"node": "nowhere", "time": 500.0}]}
+    after = _tables(ctx.stores)
+    with pytest.raises(Invalid, match=r"pickups\[0\]\.node"), ctx.stores.write() as store:
+        ingest(store, ctx, "va", BatchCreate.model_validate(bad))
+    assert _tables(ctx.stores) == after
