@@ -278,34 +278,64 @@ def test_without_the_stream_the_page_polls(page: Page, server: Server) -> None:
     assert page.page.get_attribute("#status", "data-state") == "polling"
 
 
-def test_a_city_scale_network_is_drawn_whole(
+def test_a_new_city_scale_network_is_drawn_whole_and_updated(
     browser: Any, tmp_path_factory: pytest.TempPathFactory
 ) -> None:
     net = random_city_network(2000, rng=np.random.default_rng(3)).to_dict()
     tmp = tmp_path_factory.mktemp("dashboard-city")
     with Server(f"sqlite:///{tmp / 'hailfleet.db'}", ADMIN, log_dir=tmp) as srv:
-        r = httpx.put(
-            srv.url + "/v1/network", json={**net, "name": "city"}, headers=srv.admin, timeout=60
-        )
-        assert r.status_code == 200, r.text
         p = Page(browser, srv.url)
         try:
-            start = time.monotonic()
             page = p.open()
-            loaded = time.monotonic() - start
-            assert page.get_attribute("#map", "data-nodes-drawn") == "2000"
+            assert page.get_attribute("#map", "data-nodes-drawn") == str(
+                len(_network(srv)["nodes"])
+            )
+            start = time.monotonic()
+            r = httpx.put(
+                srv.url + "/v1/network", json={**net, "name": "city"}, headers=srv.admin, timeout=60
+            )
+            assert r.status_code == 200, r.text
+            put = time.monotonic() - start
+            page.wait_for_selector("#map[data-nodes-drawn='2000']", state="attached")
+            redrawn = time.monotonic() - start
             assert page.get_attribute("#map", "data-links-drawn") == str(len(net["links"]))
             assert page.locator("#links line").count() == len(net["links"])
+            assert page.locator("#nodes circle").count() == 2000
+            assert page.locator("#node-table tbody tr").count() == 2000
             link = net["links"][100]["id"]
             stroke, _level = _link_state(page, link)
             _observe(srv, "city", link, pedestrians=2, window_s=600.0, event_time=10.0)
             _wait_for_new_stroke(page, link, stroke)
-            # A figure for the report, not pass/fail: the last update's styling time.
+            # Figures for the report, not pass/fail.
             apply_ms = page.get_attribute("#map", "data-apply-ms")
+            draw_ms = page.get_attribute("#map", "data-draw-ms")
             print(
-                f"city network: first draw and update in {loaded:.2f} s, "
+                f"city network: PUT in {put:.2f} s, drawn {redrawn - put:.2f} s later "
+                f"(the drawing itself {draw_ms} ms), "
                 f"an update styled in {apply_ms} ms"
             )
             assert p.errors == []
+        finally:
+            p.close()
+
+
+def test_with_closed_reads_the_page_uses_the_token_of_its_url(
+    browser: Any, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    tmp = tmp_path_factory.mktemp("dashboard-closed")
+    with Server(
+        f"sqlite:///{tmp / 'hailfleet.db'}", ADMIN, env={"HAILFLEET_OPEN_READS": "false"}
+    ) as srv:
+        assert httpx.get(srv.url + "/v1/network").status_code == 401
+        p = Page(browser, srv.url)
+        try:
+            p.page.goto(srv.url + "/dashboard")
+            p.page.wait_for_selector("#status[data-state='refused']")
+            assert "token" in p.page.text_content("#status")
+            p.page.goto(f"{srv.url}/dashboard?token={ADMIN}")
+            p.page.wait_for_selector("#status[data-state='live']")
+            p.page.wait_for_selector("#map[data-updates]", state="attached")
+            nodes = httpx.get(srv.url + "/v1/network", headers=srv.admin).json()["nodes"]
+            assert p.page.get_attribute("#map", "data-nodes-drawn") == str(len(nodes))
         finally:
             p.close()

@@ -198,6 +198,7 @@ async function loadNetwork() {
 }
 
 function drawNetwork(data) {
+  const started = performance.now();
   const nodeIndex = new Map(data.nodes.map((n, i) => [n.id, i]));
   const xy = data.nodes.map((n) => [n.x, -n.y]); // north up
   const xs = xy.map((p) => p[0]);
@@ -266,6 +267,7 @@ function drawNetwork(data) {
   map.dataset.nodesDrawn = String(state.nodeEls.length);
   map.dataset.linksDrawn = String(state.linkEls.length);
   map.dataset.network = String(data.id);
+  map.dataset.drawMs = (performance.now() - started).toFixed(1);
   $("network-name").textContent = `${data.name} · ${data.nodes.length} nodes · ${data.links.length} links`;
 }
 
@@ -477,7 +479,8 @@ function drawFleet(fleet) {
     li.innerHTML = '<span class="chip"></span><span class="name"></span><span class="muted"></span>';
     li.children[0].style.background = colour;
     li.children[1].textContent = v.name;
-    li.children[2].textContent = what;
+    const stale = state.plan && v.horizon !== null && v.horizon < state.plan.horizon;
+    li.children[2].textContent = stale ? `${what} (order of horizon ${v.horizon})` : what;
     li.title = v.id;
     items.push(li);
   });
