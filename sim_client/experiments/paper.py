@@ -82,9 +82,10 @@ class EpisodeSpec:
     eta : float or None
         Risk threshold, for the chance-constrained planner only.
     run : int
-        Run index; every planner of one run index gets the same `seed` and `scenario_seed`.
-    seed : numpy.random.SeedSequence
-        Seeds the world's generator.
+        Run index; every planner of one run index gets the same world seed and
+        `scenario_seed`.
+    entropy, spawn_key : int, tuple of int
+        The world's ``SeedSequence``; :meth:`seed_sequence` rebuilds it.
     scenario : str
         Scenario name.
     scenario_seed : int
@@ -95,9 +96,22 @@ class EpisodeSpec:
     planner: str
     eta: float | None
     run: int
-    seed: np.random.SeedSequence
+    entropy: int
+    spawn_key: tuple[int, ...]
     scenario: str = "paper-campus"
     scenario_seed: int = 0
+
+    def seed_sequence(self) -> np.random.SeedSequence:
+        """A new ``SeedSequence`` for the world's generator, the same on every call.
+
+        A new object each time: ``Generator.spawn`` advances the sequence it was built from,
+        so a shared one would give the next planner of the run different pedestrians.
+
+        Returns
+        -------
+        numpy.random.SeedSequence
+        """
+        return np.random.SeedSequence(self.entropy, spawn_key=self.spawn_key)
 
 
 EpisodeFn = Callable[[EpisodeSpec], Mapping[str, Any]]
@@ -225,7 +239,7 @@ def episode_specs(config: PaperConfig) -> list[EpisodeSpec]:
     >>> specs = episode_specs(PaperConfig(runs=2, experiments=("estimation",)))
     >>> [(s.planner, s.run) for s in specs][:3]
     [('sensing', 0), ('sensing', 1), ('expected_value', 0)]
-    >>> specs[0].seed.spawn_key == specs[2].seed.spawn_key != specs[1].seed.spawn_key
+    >>> specs[0].spawn_key == specs[2].spawn_key != specs[1].spawn_key
     True
     """
     configs = _planner_configs(config)
@@ -246,7 +260,8 @@ def episode_specs(config: PaperConfig) -> list[EpisodeSpec]:
             planner=planner,
             eta=eta,
             run=run,
-            seed=world_seeds[run],
+            entropy=config.seed,
+            spawn_key=tuple(int(k) for k in world_seeds[run].spawn_key),
             scenario=config.scenario,
             scenario_seed=route_seeds[run],
         )
@@ -276,7 +291,7 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     from sim_client.world import World, paper_campus_scenario
 
     scenario = paper_campus_scenario(seed=spec.scenario_seed)
-    world = World(scenario, rng=np.random.default_rng(spec.seed))
+    world = World(scenario, rng=np.random.default_rng(spec.seed_sequence()))
     transport = InProcessTransport(
         scenario.network_data,
         planner=spec.planner,

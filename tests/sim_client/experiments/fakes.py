@@ -19,7 +19,8 @@ _BASE = {"sensing": 0.30, "expected_value": 0.50, "chance_constrained": 0.52, "o
 
 
 def _episode(spec: EpisodeSpec, base: dict[str, float]) -> dict[str, Any]:
-    rng = np.random.default_rng(spec.seed)
+    # Spawning, as the world does, advances the SeedSequence the generator was built from.
+    rng = np.random.default_rng(spec.seed_sequence()).spawn(1)[0]
     noise = float(rng.normal(0.0, 0.03))
     bonus = 0.0 if spec.eta is None else -0.1 * abs(spec.eta - 0.9)
     served = base[spec.planner] + bonus + noise

@@ -35,7 +35,7 @@ def test_planners_of_a_run_share_the_world_seed() -> None:
     assert len(specs) == 9 * 3
     by_run: dict[int, set[tuple[int, ...]]] = {}
     for s in specs:
-        by_run.setdefault(s.run, set()).add(tuple(s.seed.generate_state(4)))
+        by_run.setdefault(s.run, set()).add(tuple(s.seed_sequence().generate_state(4)))
     assert all(len(seeds) == 1 for seeds in by_run.values())
     assert len({next(iter(v)) for v in by_run.values()}) == 3
     kinds = {(s.planner, s.eta) for s in specs}
@@ -51,18 +51,27 @@ def test_routes_are_drawn_per_run_unless_fixed() -> None:
     assert len(set(per_run.values())) == 4
     fixed = episode_specs(PaperConfig(runs=4, seed=2, scenario_seed=9))
     assert {s.scenario_seed for s in fixed} == {9}
-    assert [s.seed.generate_state(2).tolist() for s in fixed] == [
-        s.seed.generate_state(2).tolist() for s in specs
+    assert [s.seed_sequence().generate_state(2).tolist() for s in fixed] == [
+        s.seed_sequence().generate_state(2).tolist() for s in specs
     ]
+
+
+def test_planners_of_a_run_face_the_same_world_in_one_process() -> None:
+    # The fake spawns from its generator like the world does; served fractions of one run
+    # differ between planners by constants only, so the paired difference has no spread.
+    res = run_paper(PaperConfig(runs=4, experiments=("ride_hailing",)), episode_fn=fake_episode)
+    paired = res["comparisons"]["chance_constrained_vs_expected_value"]["served_fraction"]
+    assert paired["diff_mean"] == pytest.approx(0.02)
+    assert paired["diff_se"] < 1e-12
 
 
 def test_more_runs_keep_the_earlier_runs_seeds() -> None:
     few = {
-        (s.planner, s.eta, s.run): s.seed.generate_state(4).tolist()
+        (s.planner, s.eta, s.run): s.seed_sequence().generate_state(4).tolist()
         for s in episode_specs(PaperConfig(runs=2, seed=5))
     }
     many = {
-        (s.planner, s.eta, s.run): s.seed.generate_state(4).tolist()
+        (s.planner, s.eta, s.run): s.seed_sequence().generate_state(4).tolist()
         for s in episode_specs(PaperConfig(runs=5, seed=5))
     }
     assert all(many[k] == v for k, v in few.items())
