@@ -89,12 +89,13 @@ class Dispatcher:
                 if (
                     plan is not None
                     and plan.status == "done"
-                    and store.free_placed_count() <= plan.n_vehicles
+                    and store.placed_count() <= plan.n_vehicles
                 ):
                     return plan, network_id, net, horizon
             if plan is not None and plan.status == "done":
-                # Vehicles became available after the plan was made (e.g. the first ones to
-                # report): plan the horizon again for the larger fleet, once.
+                # Vehicles appeared after the plan was made (e.g. the first ones to report):
+                # plan the horizon again for the larger fleet.  Vehicles coming back from
+                # serving do not count: they refill slots, as in the paper.
                 with self.stores.write() as store:
                     reclaimed = store.reclaim_plan(plan.id, plan.n_vehicles)
                 if reclaimed:
@@ -136,7 +137,14 @@ class Dispatcher:
         with self.stores.write() as store:
             beliefs = beliefs_of(s, store.stats(network_id, net))
             n_free = store.free_placed_count()
-            fc = forecast(net, beliefs, horizon=self.horizon_s, min_count=n_free)
+            n_placed = store.placed_count()
+            fc = forecast(
+                net,
+                beliefs,
+                horizon=self.horizon_s,
+                min_count=n_free,
+                with_cdf=self.planner == "chance_constrained",
+            )
             plan = plan_allocation(
                 fc, planner=self.planner, n_vehicles=n_free, eta=s.eta, true_counts=true_counts
             )
@@ -149,7 +157,7 @@ class Dispatcher:
                 objective=plan.objective,
                 expected=tuple(float(m) for m in fc.mean),
                 compute_ms=elapsed,
-                n_vehicles=n_free,
+                n_vehicles=n_placed,
             )
             self._assign(store, net, beliefs, plan.vehicles, horizon, fresh=True)
 

@@ -62,7 +62,7 @@ class Forecast:
         Expected customers over the horizon, ``a/(a+b) * alpha/beta * horizon``.
     cdf : ndarray, shape (N, K+1)
         ``P(c_n <= k)`` for ``k = 0..K``; ``K`` is large enough that every row reaches
-        ``1 - 1e-9`` (or ``2**14``).
+        ``1 - 1e-9`` (or ``2**14``); no columns when made with ``with_cdf=False``.
     """
 
     alpha: FloatArray
@@ -108,7 +108,14 @@ class StepResult:
     assignment: Assignment
 
 
-def forecast(network: Network, beliefs: Beliefs, *, horizon: float, min_count: int = 0) -> Forecast:
+def forecast(
+    network: Network,
+    beliefs: Beliefs,
+    *,
+    horizon: float,
+    min_count: int = 0,
+    with_cdf: bool = True,
+) -> Forecast:
     """Predict customer arrivals at every node over a horizon.
 
     Parameters
@@ -122,6 +129,10 @@ def forecast(network: Network, beliefs: Beliefs, *, horizon: float, min_count: i
     min_count : int, default 0
         Smallest ``K`` of the returned CDF (the chance-constrained cost matrix needs at least
         the fleet size).
+    with_cdf : bool, default True
+        Compute the CDF.  Without it ``cdf`` has no columns: enough for the planners that use
+        only the mean (expected value, sensing, oracle), and much cheaper for weak posteriors,
+        whose heavy tails need long count ranges.
 
     Returns
     -------
@@ -153,6 +164,16 @@ def forecast(network: Network, beliefs: Beliefs, *, horizon: float, min_count: i
     alpha, beta = beliefs.node_rates(network.link_origin)
     a, b = np.asarray(beliefs.node_a), np.asarray(beliefs.node_b)
     mean = a / (a + b) * alpha / beta * horizon
+    if not with_cdf:
+        return Forecast(
+            alpha=alpha,
+            beta=beta,
+            a=a,
+            b=b,
+            horizon=float(horizon),
+            mean=mean,
+            cdf=np.empty((mean.shape[0], 0)),
+        )
     # Start from a count range that covers the mean by a wide margin; double where short.
     k = min(
         _MAX_COUNT_CAP,
@@ -226,6 +247,8 @@ def plan_allocation(
     if planner == "chance_constrained":
         if not (0.0 < eta < 1.0):
             raise ValueError(f"eta must be in (0, 1), got {eta!r}")
+        if fc.cdf.shape[1] == 0:
+            raise ValueError("the chance-constrained planner needs a forecast with_cdf=True")
         cdf = fc.cdf
         if cdf.shape[1] < n_vehicles + 1:
             cdf = np.concatenate(

@@ -147,6 +147,7 @@ class PlanRecord(Base):
     objective: Mapped[float] = mapped_column(Float, default=0.0)
     expected: Mapped[str] = mapped_column(Text, default="[]")
     compute_ms: Mapped[float] = mapped_column(Float, default=0.0)
+    # Vehicles with a position when the plan was made: more appearing later triggers a replan.
     n_vehicles: Mapped[int] = mapped_column(Integer, default=0)
 
 

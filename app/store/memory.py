@@ -206,6 +206,9 @@ class MemoryStore:
             v.node_index is not None and v.state == "free" for v in self._t.vehicles.values()
         )
 
+    def placed_count(self) -> int:
+        return sum(v.node_index is not None for v in self._t.vehicles.values())
+
     # -- assignments
 
     def order(self, vehicle_id: str) -> OrderRow | None:

@@ -298,6 +298,13 @@ class SqlStore:
             ).scalar_one()
         )
 
+    def placed_count(self) -> int:
+        return int(
+            self._conn.execute(
+                select(func.count()).select_from(Vehicle).where(Vehicle.node_index.is_not(None))
+            ).scalar_one()
+        )
+
     # -- assignments
 
     def order(self, vehicle_id: str) -> OrderRow | None:

@@ -132,3 +132,18 @@ def test_plan_step_orders_every_vehicle(net) -> None:  # type: ignore[no-untyped
     again = plan_step(net, beliefs, nodes, [True, True, False, True], [-1, -1, -1, -1])
     assert again.assignment.kind == kinds
     np.testing.assert_array_equal(again.assignment.route, step.assignment.route)
+
+
+def test_forecast_without_cdf_keeps_the_mean_and_refuses_the_chance_planner() -> None:
+    net = grid_network(3, 3)
+    bel = Beliefs.initial(net.n_links, net.n_nodes)
+    full = forecast(net, bel, horizon=300.0, min_count=4)
+    lean = forecast(net, bel, horizon=300.0, min_count=4, with_cdf=False)
+    assert lean.cdf.shape == (net.n_nodes, 0)
+    np.testing.assert_array_equal(lean.mean, full.mean)
+    for planner in ("expected_value", "sensing"):
+        a = plan_allocation(full, planner=planner, n_vehicles=4)
+        b = plan_allocation(lean, planner=planner, n_vehicles=4)
+        np.testing.assert_array_equal(a.vehicles, b.vehicles)
+    with pytest.raises(ValueError, match="with_cdf"):
+        plan_allocation(lean, planner="chance_constrained", n_vehicles=4)
