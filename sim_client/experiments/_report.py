@@ -133,7 +133,7 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
             _Claim(
                 "eta 0.9 serves the most customers among the chance-constrained etas",
                 best == "0.9" if "0.9" in served else None,
-                f"best eta here: {best}",
+                f"best eta: {best}",
             )
         )
     oracle = ride["oracle"]["served_fraction"]["mean"]
@@ -253,6 +253,31 @@ def _planner_comparison(results: Mapping[str, Any], lines: list[str], claims: li
     )
 
 
+def _where_vehicles_waited(results: Mapping[str, Any]) -> list[str]:
+    """Facts from the plan diagnostics that bear on a ride-hailing difference."""
+    ride = results.get("ride_hailing")
+    if not ride or "waiting_vehicles" not in ride["sensing"]:
+        return []
+    eta = results["comparisons"]["eta"]
+    rows = [
+        (f"chance-constrained (eta {eta:g})", ride["chance_constrained"][f"{eta:g}"]),
+        ("expected value", ride["expected_value"]),
+        ("oracle", ride["oracle"]),
+    ]
+    parts = [
+        f"{name} kept {_f(r['waiting_vehicles']['mean'])} vehicles waiting per horizon, "
+        f"{_pct(r['waiting_at_customer_origins']['mean']).lstrip('+')} of them at customer "
+        "origins"
+        for name, r in rows
+    ]
+    return [
+        "",
+        "Where the plans put vehicles (from the diagnostics above): " + "; ".join(parts) + ". "
+        "A vehicle kept waiting away from the customer origins serves no customer there and "
+        "drives no link: it learns only about the node it waits at.",
+    ]
+
+
 def write_report(results: Mapping[str, Any], path: Path, *, figures: Sequence[str] = ()) -> Path:
     """Write ``report.md`` for a ``results.json`` document.
 
@@ -310,6 +335,7 @@ def write_report(results: Mapping[str, Any], path: Path, *, figures: Sequence[st
         )
         lines.append("")
         lines += [f"- Paper: {c.text}. Here: {c.detail}." for c in differ]
+        lines += _where_vehicles_waited(results)
     else:
         lines.append("None: every ranking checked above matches the paper.")
     lines.append("")

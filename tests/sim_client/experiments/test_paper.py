@@ -273,6 +273,8 @@ def test_report_says_plainly_when_the_ranking_differs(tmp_path: Path) -> None:
     assert "does NOT rank the planners as the paper does" in report
     assert "**DIFFERS**" in report
     assert "- Paper: chance-constrained (eta 0.9) serves more customers than sensing." in report
+    assert "Where the plans put vehicles" in report
+    assert "oracle kept 3 vehicles waiting per horizon" in report
 
 
 def test_single_experiments_write_only_their_figure(tmp_path: Path) -> None:
