@@ -66,50 +66,52 @@ def test_ten_simulated_minutes_over_http(sqlite_url: str, tmp_path: Path) -> Non
         "HAILFLEET_PLANNER": "chance_constrained",
         "HAILFLEET_ETA": "0.9",
     }
-    with Server(sqlite_url, ADMIN, env=env, log_dir=tmp_path) as srv:
-        with httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False) as http:
-            body = {"name": "paper-campus", **scenario.network_data}
-            r = http.put("/v1/network", json=body, headers=srv.admin)
-            assert r.status_code == 200, r.text
-            assert r.json()["n_nodes"] == 33 and r.json()["n_links"] == 106
+    with (
+        Server(sqlite_url, ADMIN, env=env, log_dir=tmp_path) as srv,
+        httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False) as http,
+    ):
+        body = {"name": "paper-campus", **scenario.network_data}
+        r = http.put("/v1/network", json=body, headers=srv.admin)
+        assert r.status_code == 200, r.text
+        assert r.json()["n_nodes"] == 33 and r.json()["n_links"] == 106
 
-            world = World(scenario, rng=np.random.default_rng(SEED))
-            with HttpTransport(srv.url, admin_token=ADMIN) as transport:
-                result = world.run(transport, until=SIMULATED_S)
+        world = World(scenario, rng=np.random.default_rng(SEED))
+        with HttpTransport(srv.url, admin_token=ADMIN) as transport:
+            result = world.run(transport, until=SIMULATED_S)
 
-            print(
-                f"{result.customers} customers: {result.served} served, {result.walked} walked;"
-                f" {result.reports} reports, {result.link_traversals} links driven,"
-                f" {result.assignments_applied} orders applied; plans {list(result.plans)}"
-            )
-            # The books close: every customer of the ten minutes was served or walked.
-            assert result.duration_s == SIMULATED_S
-            assert result.customers > 0
-            assert result.customers == result.served + result.walked
-            assert 0.0 <= result.served_fraction <= 1.0
+        print(
+            f"{result.customers} customers: {result.served} served, {result.walked} walked;"
+            f" {result.reports} reports, {result.link_traversals} links driven,"
+            f" {result.assignments_applied} orders applied; plans {list(result.plans)}"
+        )
+        # The books close: every customer of the ten minutes was served or walked.
+        assert result.duration_s == SIMULATED_S
+        assert result.customers > 0
+        assert result.customers == result.served + result.walked
+        assert 0.0 <= result.served_fraction <= 1.0
 
-            # Two horizons (0 and 1) were planned, each placing vehicles on known nodes.
-            plans = [entry for entry in world.trace if entry[1] == "plan"]
-            assert [entry[3] for entry in plans] == [0, 1]
-            assert len(result.plans) == 2 and len(result.horizon_costs) == 2
-            node_ids = {str(node["id"]) for node in scenario.network_data["nodes"]}
-            for plan in result.plans:
-                assert set(plan) <= node_ids
-                assert sum(plan.values()) <= scenario.n_vehicles
+        # Two horizons (0 and 1) were planned, each placing vehicles on known nodes.
+        plans = [entry for entry in world.trace if entry[1] == "plan"]
+        assert [entry[3] for entry in plans] == [0, 1]
+        assert len(result.plans) == 2 and len(result.horizon_costs) == 2
+        node_ids = {str(node["id"]) for node in scenario.network_data["nodes"]}
+        for plan in result.plans:
+            assert set(plan) <= node_ids
+            assert sum(plan.values()) <= scenario.n_vehicles
 
-            # The server knows the five vehicles, each placed on a node of the network.
-            fleet = http.get("/v1/vehicles", headers=srv.admin).json()
-            assert len(fleet) == scenario.n_vehicles
-            assert all(v["node"] in node_ids for v in fleet), fleet
+        # The server knows the five vehicles, each placed on a node of the network.
+        fleet = http.get("/v1/vehicles", headers=srv.admin).json()
+        assert len(fleet) == scenario.n_vehicles
+        assert all(v["node"] in node_ids for v in fleet), fleet
 
-            # It accepted the world's reports: observations counted, links observed.
-            metrics = http.get("/metrics").text
-            assert _metric(metrics, "hailfleet_observations_ingested_total") > 0
-            assert _metric(metrics, "hailfleet_planning_seconds_count") >= 2
-            links = http.get("/v1/posteriors/links", headers=srv.admin).json()
-            observed = sum(link["observed_s"] for link in links)
-            assert observed > 0
-            assert result.link_traversals > 0 and result.reports > result.link_traversals
+        # It accepted the world's reports: observations counted, links observed.
+        metrics = http.get("/metrics").text
+        assert _metric(metrics, "hailfleet_observations_ingested_total") > 0
+        assert _metric(metrics, "hailfleet_planning_seconds_count") >= 2
+        links = http.get("/v1/posteriors/links", headers=srv.admin).json()
+        observed = sum(link["observed_s"] for link in links)
+        assert observed > 0
+        assert result.link_traversals > 0 and result.reports > result.link_traversals
 
     # Replaying the event log reproduces every stored statistic.
     done = _rebuild_check(sqlite_url, scenario.horizon_s)
