@@ -25,8 +25,9 @@ pytest: $(STAMP)
 
 test: lint typecheck pytest
 
+# The service on its SQLite default, a simulated fleet at 10x real time, the dashboard's URL.
 demo: $(STAMP)
-	$(BIN)/hailfleet demo
+	$(BIN)/hailfleet-sim demo
 
 serve: $(STAMP)
 	$(BIN)/hailfleet serve

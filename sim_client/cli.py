@@ -51,6 +51,41 @@ def _load(args: argparse.Namespace) -> int:
     return 1 if summary.error_count else 0
 
 
+def _run(args: argparse.Namespace) -> int:
+    from sim_client.run import run_episode
+
+    token = args.admin_token or os.environ.get("HAILFLEET_ADMIN_TOKEN")
+    result = run_episode(
+        scenario=args.scenario,
+        planner=args.planner,
+        eta=args.eta,
+        seed=args.seed,
+        scenario_seed=args.scenario_seed,
+        url=args.url,
+        admin_token=token,
+        load=not args.keep_network,
+        speed=args.speed,
+        until=args.until,
+    )
+    summary = result.to_dict()
+    keys = ("customers", "served", "walked", "served_fraction", "max_cost", "reports")
+    print(json.dumps({k: summary[k] for k in keys if k in summary}, indent=1))
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from sim_client.demo import demo
+
+    return demo(
+        port=args.port,
+        speed=args.speed,
+        scenario=args.scenario,
+        planner=args.planner,
+        seed=args.seed,
+        stay=not args.once,
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hailfleet-sim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -81,6 +116,37 @@ def _parser() -> argparse.ArgumentParser:
     )
     load.add_argument("--seed", type=int, default=0)
     load.set_defaults(func=_load)
+
+    from sim_client.run import PLANNER_ALIASES
+    from sim_client.scenarios import SCENARIOS
+
+    run_ = sub.add_parser("run", help="one simulated episode, in process or against --url")
+    run_.add_argument("--url", default=None, help="a running hailfleet serve (default: in process)")
+    run_.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper-campus")
+    run_.add_argument("--planner", choices=sorted(PLANNER_ALIASES), default="cc")
+    run_.add_argument("--eta", type=float, default=0.9)
+    run_.add_argument("--seed", type=int, default=0, help="seeds the world")
+    run_.add_argument("--scenario-seed", type=int, default=2017, help="seeds the routes")
+    run_.add_argument("--speed", type=float, default=None, help="x real time (default: max)")
+    run_.add_argument("--until", type=float, default=None, help="stop at this simulated time")
+    run_.add_argument("--admin-token", default=None, help="default: $HAILFLEET_ADMIN_TOKEN")
+    run_.add_argument(
+        "--keep-network", action="store_true", help="do not load the scenario's network first"
+    )
+    run_.set_defaults(func=_run)
+
+    demo = sub.add_parser("demo", help="the service, a simulated fleet at 10x and the dashboard")
+    demo.add_argument("--port", type=int, default=8000)
+    demo.add_argument("--speed", type=float, default=10.0)
+    demo.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper-campus")
+    demo.add_argument(
+        "--planner",
+        choices=["chance_constrained", "expected_value", "sensing"],
+        default="chance_constrained",
+    )
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--once", action="store_true", help="stop after the episode")
+    demo.set_defaults(func=_demo)
 
     add_experiment_subcommand(sub)
     return parser

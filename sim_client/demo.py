@@ -1,0 +1,110 @@
+"""``make demo``: the service on its SQLite default, a simulated fleet against it, the dashboard.
+
+Starts ``hailfleet serve`` as a child process on a fresh SQLite file, waits until it answers,
+prints the dashboard's URL, then plays one simulated hour of the scenario over HTTP at `speed`
+times real time, and keeps the service up (for the dashboard) until interrupted.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+from sim_client.run import run_episode
+
+__all__ = ["demo"]
+
+
+def _wait_healthy(url: str, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"hailfleet serve exited with status {proc.returncode}")
+        try:
+            if httpx.get(f"{url}/healthz", timeout=1.0, trust_env=False).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.2)
+    raise RuntimeError(f"hailfleet serve did not answer on {url} within {timeout_s:.0f} s")
+
+
+def demo(
+    *,
+    port: int = 8000,
+    speed: float = 10.0,
+    scenario: str = "paper-campus",
+    planner: str = "chance_constrained",
+    seed: int = 0,
+    directory: str | Path = ".demo",
+    stay: bool = True,
+) -> int:
+    """Run the demo; returns the exit status.
+
+    Parameters
+    ----------
+    port : int, default 8000
+        Port of the service on 127.0.0.1.
+    speed : float, default 10.0
+        Simulated seconds per wall-clock second.
+    scenario, planner : str
+        What the fleet plays and how the service plans.
+    seed : int, default 0
+        Seeds the world.
+    directory : path, default ".demo"
+        Holds the demo's database and the service's log; emptied first.
+    stay : bool, default True
+        Keep the service running after the episode until interrupted.
+    """
+    work = Path(directory)
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    token = secrets.token_urlsafe(18)
+    url = f"http://127.0.0.1:{port}"
+    env = {
+        **os.environ,
+        "HAILFLEET_DATABASE_URL": f"sqlite:///{(work / 'demo.db').resolve()}",
+        "HAILFLEET_ADMIN_TOKEN": token,
+        "HAILFLEET_PLANNER": planner,
+    }
+    exe = Path(sys.executable).with_name("hailfleet")
+    command = [str(exe) if exe.exists() else "hailfleet", "serve", "--port", str(port)]
+    with (work / "service.log").open("wb") as log:
+        proc = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            _wait_healthy(url, proc, 60.0)
+            print(f"Dashboard: {url}/dashboard", flush=True)
+            print(f"(admin token {token}; service log {work / 'service.log'})", flush=True)
+            print(f"Playing one simulated hour of {scenario} at {speed:g}x real time ...")
+            result = run_episode(
+                scenario=scenario,
+                planner=planner,
+                seed=seed,
+                url=url,
+                admin_token=token,
+                speed=speed,
+            )
+            print(
+                f"Done: {result.served} of {result.customers} customers served "
+                f"({result.served_fraction:.0%}), max horizon cost {result.max_cost:g}."
+            )
+            if stay:
+                print(f"The service stays up for the dashboard at {url}/dashboard; Ctrl-C ends.")
+                while proc.poll() is None:
+                    time.sleep(1.0)
+        except KeyboardInterrupt:
+            print("\nstopping")
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    return 0

@@ -1,0 +1,127 @@
+"""One simulated episode against the dispatcher, in process or over HTTP.
+
+``hailfleet-sim run`` is :func:`run_episode`: with no URL the fleet plays against the service's
+dispatcher in this process (:class:`~sim_client.transports.inprocess.InProcessTransport`); with
+a URL it plays against a running ``hailfleet serve`` over HTTP and WebSocket, first loading the
+scenario's network there unless told not to.  ``speed`` paces the episode against the wall
+clock (:func:`sim_client.realtime.run_paced`); without it the episode runs as fast as it can.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import httpx
+import numpy as np
+
+from sim_client.realtime import run_paced
+from sim_client.scenarios import scenario as make_scenario
+from sim_client.transport import Transport
+from sim_client.transports.http import HttpTransport
+from sim_client.transports.inprocess import InProcessTransport
+from sim_client.world import EpisodeResult, World
+
+__all__ = ["PLANNER_ALIASES", "load_network", "run_episode"]
+
+PLANNER_ALIASES = {
+    "cc": "chance_constrained",
+    "ev": "expected_value",
+    "chance_constrained": "chance_constrained",
+    "expected_value": "expected_value",
+    "sensing": "sensing",
+    "oracle": "oracle",
+}
+
+
+def load_network(url: str, admin_token: str, data: Mapping[str, Any], *, name: str) -> None:
+    """Make `data` the current network of the service at `url` (``PUT /v1/network``)."""
+    body = {"name": name, "nodes": data["nodes"], "links": data["links"]}
+    with httpx.Client(base_url=url, timeout=30.0, trust_env=False) as client:
+        r = client.put("/v1/network", json=body, headers={"Authorization": f"Bearer {admin_token}"})
+    if r.status_code != 200:
+        raise RuntimeError(f"PUT /v1/network: {r.status_code} {r.text[:300]}")
+
+
+def run_episode(
+    *,
+    scenario: str = "paper-campus",
+    planner: str = "chance_constrained",
+    eta: float = 0.9,
+    seed: int = 0,
+    scenario_seed: int = 2017,
+    url: str | None = None,
+    admin_token: str | None = None,
+    load: bool = True,
+    speed: float | None = None,
+    until: float | None = None,
+) -> EpisodeResult:
+    """Play one episode of `scenario` and return its result.
+
+    Parameters
+    ----------
+    scenario : str, default "paper-campus"
+        A name of :data:`sim_client.scenarios.SCENARIOS`.
+    planner : str, default "chance_constrained"
+        In process: the planner ("cc", "ev", "sensing", "oracle" or the full names).  Over
+        HTTP the service's own planner is used; a different one here is an error.
+    eta : float, default 0.9
+        Chance-constrained risk threshold (in process).
+    seed : int, default 0
+        Seeds the world (pedestrians, starting nodes).
+    scenario_seed : int, default 2017
+        Seeds the scenario's routes.
+    url : str, optional
+        A running ``hailfleet serve``; in process when omitted.
+    admin_token : str, optional
+        The service's admin token (required with `url`).
+    load : bool, default True
+        With `url`: load the scenario's network into the service first.
+    speed : float, optional
+        Simulated seconds per wall-clock second; as fast as possible when omitted.
+    until : float, optional
+        Stop at this simulated time instead of the scenario's end.
+
+    Returns
+    -------
+    EpisodeResult
+
+    Raises
+    ------
+    ValueError
+        If an argument is invalid, or over HTTP the service plans with another planner.
+    """
+    if planner not in PLANNER_ALIASES:
+        raise ValueError(f"planner must be one of {sorted(PLANNER_ALIASES)}, got {planner!r}")
+    name = PLANNER_ALIASES[planner]
+    sc = make_scenario(scenario, seed=scenario_seed)
+    world = World(sc, rng=np.random.default_rng(seed))
+    transport: Transport
+    if url is None:
+        transport = InProcessTransport(
+            sc.network_data,
+            planner=name,
+            eta=eta,
+            horizon_s=sc.horizon_s,
+            route_links=sc.route_links,
+            true_counts=world.true_customer_counts if name == "oracle" else None,
+        )
+    else:
+        if not admin_token:
+            raise ValueError("admin_token is required to drive a service over HTTP")
+        if load:
+            load_network(url, admin_token, sc.network_data, name=sc.name)
+        transport = HttpTransport(url, admin_token=admin_token)
+        served = transport.plan()["planner"]
+        if served != name:
+            transport.close()
+            raise ValueError(
+                f"planner: the service at {url} plans with {served!r}, not {name!r} "
+                "(set HAILFLEET_PLANNER there)"
+            )
+    try:
+        if speed is None:
+            return world.run(transport, until=until)
+        return run_paced(world, transport, speed=speed, until=until)
+    finally:
+        transport.close()
