@@ -1,4 +1,4 @@
-"""``hailfleet-sim run`` and ``demo``: one episode in process, and the demo against a real server."""
+"""``hailfleet-sim run`` and ``demo``: an episode in process, and the demo against a server."""
 
 from __future__ import annotations
 
