@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: test lint typecheck pytest demo serve bench bench-ingest clean
+.PHONY: test lint typecheck pytest demo serve bench bench-ingest bench-sim clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -38,6 +38,10 @@ bench: $(STAMP)
 # Exits 1 when a target is missed (see the README's figures).
 bench-ingest: $(STAMP)
 	$(BIN)/python bench/ingest.py
+
+# The simulated fleet: in process, experiment paper (extrapolated), over HTTP; exits 1 on a miss.
+bench-sim: $(STAMP)
+	$(BIN)/python bench/sim.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis
