@@ -53,6 +53,14 @@ def beliefs_of(settings: Settings, stats: Stats) -> Beliefs:
     )
 
 
+def _ahead(net: Network, route: tuple[int, ...], node: int) -> tuple[int, ...]:
+    """The links of `route` still ahead of a vehicle reporting from `node`."""
+    for j in range(len(route) - 1, -1, -1):
+        if int(net.link_destination[route[j]]) == node:
+            return route[j + 1 :]
+    return route
+
+
 class Dispatcher:
     """Plans, assignments and the posterior reads, over any :class:`app.store.Stores`.
 
@@ -159,7 +167,10 @@ class Dispatcher:
                 compute_ms=elapsed,
                 n_vehicles=n_placed,
             )
-            self._assign(store, net, beliefs, plan.vehicles, horizon, fresh=True)
+            # A new horizon gives every explorer a new route; a plan made again within the
+            # horizon (more vehicles placed) lets routes being driven run on.
+            fresh = store.state().assigned_horizon != horizon
+            self._assign(store, net, beliefs, plan.vehicles, horizon, fresh=fresh)
 
     # -- assignments ---------------------------------------------------------------------
 
@@ -193,8 +204,34 @@ class Dispatcher:
             dtype=np.intp,
         )
         nodes = np.array([v.node_index for v in placed], dtype=np.intp)
+        # Explorers still driving this horizon's route keep it (the paper's greedy online
+        # approach); its links still ahead count as visits when new routes are planned.
+        kept: dict[int, tuple[int, ...]] = {}
+        busy = np.zeros(net.n_links)
+        if not fresh:
+            for i, v in enumerate(placed):
+                o = orders.get(v.id)
+                if (
+                    o is not None
+                    and o.kind == "route"
+                    and o.horizon == horizon
+                    and o.route
+                    and int(net.link_destination[o.route[-1]]) != v.node_index
+                ):
+                    kept[i] = o.route
+                    np.add.at(busy, list(_ahead(net, o.route, int(nodes[i]))), 1.0)
         result = (
-            assign_vehicles(net, plan, nodes, free, slots, beliefs.link_alpha, beliefs.link_beta)
+            assign_vehicles(
+                net,
+                plan,
+                nodes,
+                free,
+                slots,
+                beliefs.link_alpha,
+                beliefs.link_beta,
+                busy_visits=busy,
+                needs_route=np.array([i not in kept for i in range(len(placed))], dtype=bool),
+            )
             if placed
             else None
         )
@@ -207,13 +244,10 @@ class Dispatcher:
                 new = ("wait", int(result.slot[i]), ())
             elif kind == "serve":
                 new = ("serve", None, ())
+            elif kind == "continue":
+                new = ("route", None, kept[i])
             else:
-                route = tuple(int(x) for x in net.routes[result.route[i]])
-                if not fresh and old is not None and old.kind == "route" and old.horizon == horizon:
-                    kept = old.route
-                    if kept and int(net.link_destination[kept[-1]]) != v.node_index:
-                        route = kept
-                new = ("route", None, route)
+                new = ("route", None, tuple(int(x) for x in net.routes[result.route[i]]))
             self._store(store, v.id, horizon, new, old)
         for v in vehicles:
             if v.node_index is None:

@@ -22,8 +22,8 @@ from app.engine.network import Network
 __all__ = ["Assignment", "VehicleKind", "assign_vehicles"]
 
 IndexArray = npt.NDArray[np.intp]
-VehicleKind = Literal["wait", "explore", "serve"]
-_KINDS: tuple[VehicleKind, ...] = ("wait", "explore", "serve")
+VehicleKind = Literal["wait", "explore", "continue", "serve"]
+_KINDS: tuple[VehicleKind, ...] = ("wait", "explore", "continue", "serve")
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,9 +36,10 @@ class Assignment:
         Node index of the waiting slot each vehicle holds, or -1.
     route : array_like of int, shape (V,)
         Row of ``network.routes`` each exploring vehicle should drive, or -1.
-    kind : sequence of {"wait", "explore", "serve"}, length V
+    kind : sequence of {"wait", "explore", "continue", "serve"}, length V
         ``"wait"``: drive to (or stay at) `slot` and wait there; ``"explore"``: drive `route`;
-        ``"serve"``: carrying a customer, no orders.
+        ``"continue"``: keep driving the exploration route it has; ``"serve"``: carrying a
+        customer, no orders.
 
     Raises
     ------
@@ -85,14 +86,16 @@ def _plan(plan: npt.ArrayLike, n_nodes: int) -> IndexArray:
     return values.astype(np.intp)
 
 
-def _free(values: npt.ArrayLike, n_vehicles: int) -> npt.NDArray[np.bool_]:
+def _flags(
+    values: npt.ArrayLike, n_vehicles: int, name: str = "vehicle_free"
+) -> npt.NDArray[np.bool_]:
     arr = np.asarray(values)
     if arr.shape != (n_vehicles,):
-        raise ValueError(f"vehicle_free must have shape ({n_vehicles},), got {arr.shape}")
+        raise ValueError(f"{name} must have shape ({n_vehicles},), got {arr.shape}")
     if arr.dtype == np.bool_:
         return arr.copy()
     if arr.size and not (np.issubdtype(arr.dtype, np.integer) and np.all((arr == 0) | (arr == 1))):
-        raise ValueError("vehicle_free must hold booleans")
+        raise ValueError(f"{name} must hold booleans")
     return arr.astype(np.bool_)
 
 
@@ -113,6 +116,7 @@ def assign_vehicles(
     beta: npt.ArrayLike,
     *,
     busy_visits: npt.ArrayLike | None = None,
+    needs_route: npt.ArrayLike | None = None,
 ) -> Assignment:
     """Assign waiting slots and exploration routes to the fleet.
 
@@ -124,7 +128,10 @@ def assign_vehicles(
        node with an open slot with the smallest vehicle-to-node travel time are paired (ties:
        lower vehicle index, then lower node index).
     4. Every free vehicle still without a slot gets an exploration route from its node, planned
-       in vehicle-index order by :func:`~app.engine.exploration.plan_exploration`.
+       in vehicle-index order by :func:`~app.engine.exploration.plan_exploration` — except
+       those `needs_route` marks False (explorers still driving a route): their kind is
+       ``"continue"``, as the paper's greedy online approach gives a new route only when one
+       is completed.
 
     Parameters
     ----------
@@ -142,6 +149,9 @@ def assign_vehicles(
         Shape and rate (seconds) of each link's pedestrian-rate posterior, finite and ``> 0``.
     busy_visits : array_like, shape (L,), optional
         Link visits already committed by routes still being driven, ``>= 0``.
+    needs_route : array_like of bool, shape (V,), optional
+        False for a vehicle that keeps the route it is driving if it explores; all True by
+        default.
 
     Returns
     -------
@@ -169,7 +179,7 @@ def assign_vehicles(
     want = _plan(plan, n)
     node = index_array(vehicle_node, "vehicle_node", high=n)
     n_vehicles = node.size
-    free = _free(vehicle_free, n_vehicles)
+    free = _flags(vehicle_free, n_vehicles)
     held = np.asarray(vehicle_slot)
     if held.shape != (n_vehicles,):
         raise ValueError(f"vehicle_slot must have shape ({n_vehicles},), got {held.shape}")
@@ -215,11 +225,16 @@ def assign_vehicles(
         slot = np.array(taken, dtype=np.intp)
 
     route = np.full(n_vehicles, -1, dtype=np.intp)
-    explorers = np.nonzero(free & (slot < 0))[0]
+    wants = (
+        np.ones(n_vehicles, dtype=bool)
+        if needs_route is None
+        else _flags(needs_route, n_vehicles, "needs_route")
+    )
+    explorers = np.nonzero(free & (slot < 0) & wants)[0]
     if explorers.size:
         route[explorers] = plan_exploration(network, a, b, node[explorers], visits=visits)
     kind: tuple[VehicleKind, ...] = tuple(
-        "serve" if not f else ("wait" if s >= 0 else "explore")
-        for f, s in zip(free.tolist(), slot.tolist(), strict=True)
+        "serve" if not f else ("wait" if s >= 0 else ("explore" if w else "continue"))
+        for f, s, w in zip(free.tolist(), slot.tolist(), wants.tolist(), strict=True)
     )
     return Assignment(slot=slot, route=route, kind=kind)

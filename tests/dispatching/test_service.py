@@ -38,3 +38,30 @@ def test_the_event_time_clock_moves_the_horizon(client: TestClient) -> None:
     plan = client.get("/v1/plan").json()
     assert (plan["horizon"], plan["horizon_start"], plan["horizon_end"]) == (2, 600.0, 900.0)
     assert client.get(f"/v1/vehicles/{vid}/assignment", headers=auth).json()["horizon"] == 2
+
+
+def test_an_explorer_keeps_its_route_until_it_is_driven(database_url: str) -> None:
+    from app.main import create_app
+    from tests.conftest import make_settings
+
+    with TestClient(create_app(make_settings(database_url, planner="sensing"))) as c:
+        net = c.get("/v1/network").json()
+        dest = {link["id"]: link["destination"] for link in net["links"]}
+        a, auth_a = register(c, "a")
+        _report(c, a, auth_a, 1, net["nodes"][0]["id"], 1.0)
+        first = c.get(f"/v1/vehicles/{a}/assignment", headers=auth_a).json()
+        assert first["kind"] == "route" and len(first["route"]) == 5
+        # Mid-route, and while another vehicle joins: the same order.
+        _report(c, a, auth_a, 2, dest[first["route"][0]], 20.0)
+        b, auth_b = register(c, "b")
+        _report(c, b, auth_b, 1, net["nodes"][5]["id"], 21.0)
+        assert c.get(f"/v1/vehicles/{b}/assignment", headers=auth_b).json()["kind"] == "route"
+        again = c.get(f"/v1/vehicles/{a}/assignment", headers=auth_a).json()
+        assert (again["route"], again["version"]) == (first["route"], first["version"])
+        # At the route's end it gets a new one, starting where it is.
+        end = dest[first["route"][-1]]
+        _report(c, a, auth_a, 3, end, 90.0)
+        new = c.get(f"/v1/vehicles/{a}/assignment", headers=auth_a).json()
+        assert new["version"] == first["version"] + 1
+        origin = {link["id"]: link["origin"] for link in net["links"]}
+        assert new["kind"] == "route" and origin[new["route"][0]] == end

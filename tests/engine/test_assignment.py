@@ -278,3 +278,40 @@ def test_good_arguments_pass() -> None:
 def test_assignment_validation(fields: dict[str, Any], name: str) -> None:
     with pytest.raises(ValueError, match=name):
         Assignment(**fields)
+
+
+def test_explorers_keeping_their_route_continue_and_their_links_count_as_visits() -> None:
+    net = grid_network(3, 3, route_links=3)
+    rng = np.random.default_rng(4)
+    alpha = rng.uniform(0.5, 3.0, net.n_links)
+    beta = rng.uniform(10.0, 300.0, net.n_links)
+    node = [0, 4, 8, 2]
+    free = [True, True, True, True]
+    busy = np.zeros(net.n_links)
+    busy[net.routes[0]] += 1.0
+    out = assign_vehicles(
+        net,
+        np.zeros(net.n_nodes, dtype=int),
+        node,
+        free,
+        [-1] * 4,
+        alpha,
+        beta,
+        busy_visits=busy,
+        needs_route=[False, True, False, True],
+    )
+    assert out.kind == ("continue", "explore", "continue", "explore")
+    assert out.route[0] == out.route[2] == -1
+    expected = plan_exploration(net, alpha, beta, [4, 2], visits=busy)
+    assert [int(out.route[1]), int(out.route[3])] == expected
+    with pytest.raises(ValueError, match="needs_route"):
+        assign_vehicles(
+            net,
+            np.zeros(net.n_nodes, dtype=int),
+            node,
+            free,
+            [-1] * 4,
+            alpha,
+            beta,
+            needs_route=[True, False],
+        )
