@@ -4,10 +4,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event, make_url
+from sqlalchemy import Engine, QueuePool, create_engine, event, make_url
 from sqlalchemy.orm import Session, sessionmaker
 
-__all__ = ["create_db_engine", "create_session_factory"]
+__all__ = ["POOL_TIMEOUT_S", "create_db_engine", "create_session_factory", "writer_slots"]
+
+POOL_TIMEOUT_S = 10.0
+"""How long a checkout waits for a pooled connection before giving up (answered with a 503)."""
+_PG_POOL_SIZE = 10
 
 
 def create_db_engine(url: str, *, writer: bool = True) -> Engine:
@@ -19,7 +23,13 @@ def create_db_engine(url: str, *, writer: bool = True) -> Engine:
     with ``writer=False``: in WAL mode its transactions neither wait for nor block writers.
     """
     if not url.startswith("sqlite"):
-        return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+        return create_engine(
+            url,
+            pool_pre_ping=True,
+            pool_size=_PG_POOL_SIZE,
+            max_overflow=20,
+            pool_timeout=POOL_TIMEOUT_S,
+        )
     # A writer engine has one connection: at most one of its transactions can hold the
     # database lock anyway (BEGIN IMMEDIATE), and waiting threads then queue on the pool, woken
     # the moment it is returned, instead of polling the lock in SQLite's busy handler (which
@@ -27,8 +37,10 @@ def create_db_engine(url: str, *, writer: bool = True) -> Engine:
     # (In-memory databases keep SQLAlchemy's own single-connection pools.)
     database = make_url(url).database or ":memory:"
     in_memory = database == ":memory:" or "mode=memory" in url
-    pool = (
-        {"pool_size": 1, "max_overflow": 0, "pool_timeout": 30} if writer and not in_memory else {}
+    pool: dict[str, Any] = (
+        {"pool_size": 1, "max_overflow": 0, "pool_timeout": POOL_TIMEOUT_S}
+        if writer and not in_memory
+        else {}
     )
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, **pool)
 
@@ -47,6 +59,19 @@ def create_db_engine(url: str, *, writer: bool = True) -> Engine:
         conn.exec_driver_sql("BEGIN IMMEDIATE" if writer else "BEGIN")
 
     return engine
+
+
+def writer_slots(engine: Engine) -> int:
+    """How many write transactions on `engine` can hold a connection at once without waiting.
+
+    One on SQLite (its writer engine has one connection: ``BEGIN IMMEDIATE`` serialises
+    writers anyway), else the pool's steady size (its overflow is left to unguarded users).
+    :class:`app.runtime.WriteGate` admits this many requests to the writer at a time.
+    """
+    if engine.dialect.name == "sqlite":
+        return 1
+    pool = engine.pool
+    return max(1, pool.size()) if isinstance(pool, QueuePool) else 1
 
 
 def create_session_factory(engine: Engine) -> sessionmaker[Session]:

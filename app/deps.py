@@ -1,9 +1,15 @@
-"""Request dependencies: the runtime, one transaction per request, and authentication."""
+"""Request dependencies: the runtime, one transaction per request, and authentication.
+
+An operation that may write (or plan and assign, which writes) takes a turn at the runtime's
+write gate with :data:`WriteGateDep` before anything of it runs in the thread pool and keeps
+it until its transaction has ended; :data:`SessionDep` takes one itself.  Declare it before
+any dependency that reads the database, so that no connection is held while waiting.
+"""
 
 from __future__ import annotations
 
 import hmac
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -24,24 +30,50 @@ __all__ = [
     "SessionDep",
     "VehicleDep",
     "VehicleReadDep",
+    "WriteGateDep",
 ]
 
 _bearer = HTTPBearer(auto_error=False)
 
 
-def get_runtime(request: Request) -> Runtime:
+async def get_runtime(request: Request) -> Runtime:
+    """The service's runtime (on the event loop: it does no I/O)."""
     runtime: Runtime = request.app.state.runtime
     return runtime
 
 
 RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
 
+_TURN = "hailfleet.write_turn"
 
-def get_session(runtime: RuntimeDep) -> Iterator[Session]:
+
+async def write_turn(request: Request, runtime: RuntimeDep) -> AsyncIterator[None]:
+    """Hold a turn at the write gate until the path operation (and its transaction) is done.
+
+    Waits on the event loop; :class:`app.errors.Unavailable` (503) after the gate's timeout.
+    Taken at most once per request however many dependencies ask for it (a second turn could
+    wait for the first forever), and given back after the transaction of :func:`get_session`
+    ended, whose dependency it is.
+    """
+    if request.scope.get(_TURN):
+        yield
+        return
+    async with runtime.write_gate.turn():
+        request.scope[_TURN] = True
+        try:
+            yield
+        finally:
+            request.scope[_TURN] = False
+
+
+WriteGateDep = Annotated[None, Depends(write_turn, scope="function")]
+
+
+def get_session(runtime: RuntimeDep, _turn: WriteGateDep) -> Iterator[Session]:
     """The request's one transaction: committed when the operation returns, else rolled back.
 
     Its scope is the path operation function, so the commit happens before the response is
-    sent: an acknowledged write is a committed write.
+    sent: an acknowledged write is a committed write.  It holds a turn at the write gate.
     """
     with runtime.session_factory() as session:
         try:
@@ -73,7 +105,8 @@ def _is_admin(runtime: Runtime, credentials: HTTPAuthorizationCredentials | None
     )
 
 
-def require_admin(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
+async def require_admin(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
+    """An admin token, checked on the event loop (no I/O), before any turn or transaction."""
     if credentials is None:
         raise Unauthorized("an admin bearer token is required")
     if not _is_admin(runtime, credentials):

@@ -12,9 +12,11 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel
+from sqlalchemy.exc import TimeoutError as PoolTimeoutError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 __all__ = [
+    "RETRY_AFTER_S",
     "Conflict",
     "DomainError",
     "ErrorBody",
@@ -23,6 +25,7 @@ __all__ = [
     "NotFound",
     "TooLarge",
     "Unauthorized",
+    "Unavailable",
     "install_error_handlers",
     "responses",
 ]
@@ -78,6 +81,14 @@ class TooLarge(DomainError):
     description = "The request is too large"
 
 
+class Unavailable(DomainError):
+    code = "unavailable"
+    description = (
+        "Overloaded: the request waited too long for the database and was not carried out; "
+        "retry after `Retry-After` seconds"
+    )
+
+
 _STATUS: dict[type[DomainError], int] = {
     Invalid: 422,
     NotFound: 404,
@@ -85,7 +96,10 @@ _STATUS: dict[type[DomainError], int] = {
     Unauthorized: 401,
     Forbidden: 403,
     TooLarge: 413,
+    Unavailable: 503,
 }
+RETRY_AFTER_S = 1
+"""What a 503's ``Retry-After`` header asks a client to wait, in seconds."""
 
 
 def status_of(error: DomainError) -> int:
@@ -111,9 +125,21 @@ def _body(code: str, message: str, field: str | None) -> dict[str, Any]:
 
 async def _domain_handler(_request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, DomainError)
-    headers = {"WWW-Authenticate": "Bearer"} if isinstance(exc, Unauthorized) else None
+    headers: dict[str, str] | None = None
+    if isinstance(exc, Unauthorized):
+        headers = {"WWW-Authenticate": "Bearer"}
+    elif isinstance(exc, Unavailable):
+        headers = {"Retry-After": str(RETRY_AFTER_S)}
     return JSONResponse(
         _body(exc.code, exc.message, exc.field), status_code=status_of(exc), headers=headers
+    )
+
+
+async def _pool_timeout_handler(request: Request, exc: Exception) -> JSONResponse:
+    """No database connection came free within the pool's timeout: overloaded, not broken."""
+    assert isinstance(exc, PoolTimeoutError)
+    return await _domain_handler(
+        request, Unavailable("no database connection came free in time; retry later")
     )
 
 
@@ -156,7 +182,11 @@ async def _http_handler(_request: Request, exc: Exception) -> JSONResponse:
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    """Map domain errors, request validation errors and framework HTTP errors to JSON bodies."""
+    """Map domain errors, request validation errors and framework HTTP errors to JSON bodies.
+
+    A database pool timeout is answered as :class:`Unavailable` (503).
+    """
     app.add_exception_handler(DomainError, _domain_handler)
+    app.add_exception_handler(PoolTimeoutError, _pool_timeout_handler)
     app.add_exception_handler(RequestValidationError, _validation_handler)
     app.add_exception_handler(StarletteHTTPException, _http_handler)

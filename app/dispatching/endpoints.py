@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from app.deps import ReaderDep, ReadSessionDep, RuntimeDep, VehicleReadDep
+from app.deps import ReaderDep, ReadSessionDep, RuntimeDep, VehicleReadDep, WriteGateDep
 from app.dispatching import counters
 from app.dispatching.schemas import (
     AssignmentPublic,
@@ -17,7 +17,7 @@ from app.dispatching.schemas import (
     PlanPublic,
 )
 from app.dispatching.service import Dispatcher
-from app.errors import Forbidden, NotFound, Unauthorized, responses
+from app.errors import Forbidden, NotFound, Unauthorized, Unavailable, responses
 from app.store.sql import SqlStore
 
 router = APIRouter(prefix="/v1", tags=["dispatch"])
@@ -26,17 +26,17 @@ router = APIRouter(prefix="/v1", tags=["dispatch"])
 @router.get(
     "/vehicles/{vehicle_id}/assignment",
     response_model=AssignmentPublic,
-    responses=responses(Unauthorized, Forbidden, NotFound),
+    responses=responses(Unauthorized, Forbidden, NotFound, Unavailable),
 )
 def read_assignment(
-    vehicle_id: str, vehicle: VehicleReadDep, runtime: RuntimeDep
+    vehicle_id: str, _turn: WriteGateDep, vehicle: VehicleReadDep, runtime: RuntimeDep
 ) -> AssignmentPublic:
     """The vehicle's current order: wait at a node, drive a route, or serve."""
     return Dispatcher(runtime).assignment(vehicle.id)
 
 
-@router.get("/plan", response_model=PlanPublic, responses=responses(Unauthorized))
-def read_plan(runtime: RuntimeDep, _reader: ReaderDep) -> PlanPublic:
+@router.get("/plan", response_model=PlanPublic, responses=responses(Unauthorized, Unavailable))
+def read_plan(_turn: WriteGateDep, runtime: RuntimeDep, _reader: ReaderDep) -> PlanPublic:
     """The current horizon's plan (computed if it is not yet)."""
     return Dispatcher(runtime).plan()
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import AdminDep, ReaderDep, ReadSessionDep, RuntimeDep, SessionDep
-from app.errors import TooLarge, Unauthorized, responses
+from app.errors import TooLarge, Unauthorized, Unavailable, responses
 from app.network import service
 from app.network.schemas import NetworkCreate, NetworkPublic
 
@@ -19,9 +19,13 @@ def read_network(session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDe
     return service.public(record)
 
 
-@router.put("", response_model=NetworkPublic, responses=responses(Unauthorized, TooLarge))
+@router.put(
+    "",
+    response_model=NetworkPublic,
+    responses=responses(Unauthorized, TooLarge, Unavailable),
+)
 def load_network(
-    body: NetworkCreate, session: SessionDep, runtime: RuntimeDep, _admin: AdminDep
+    body: NetworkCreate, _admin: AdminDep, session: SessionDep, runtime: RuntimeDep
 ) -> NetworkPublic:
     """Load a network (admin): validated by the engine, it replaces the current one."""
     return service.public(service.load_network(session, runtime, body))

@@ -5,7 +5,15 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import RuntimeDep, SessionDep, VehicleDep
-from app.errors import Conflict, Forbidden, NotFound, TooLarge, Unauthorized, responses
+from app.errors import (
+    Conflict,
+    Forbidden,
+    NotFound,
+    TooLarge,
+    Unauthorized,
+    Unavailable,
+    responses,
+)
 from app.observations import service
 from app.observations.schemas import BatchAck, BatchCreate
 from app.store.sql import SqlStore
@@ -16,7 +24,7 @@ router = APIRouter(prefix="/v1/vehicles", tags=["observations"])
 @router.post(
     "/{vehicle_id}/observations",
     response_model=BatchAck,
-    responses=responses(Unauthorized, Forbidden, NotFound, Conflict, TooLarge),
+    responses=responses(Unauthorized, Forbidden, NotFound, Conflict, TooLarge, Unavailable),
 )
 def post_observations(
     vehicle_id: str,

@@ -15,7 +15,8 @@
 
 A refused token is closed with code 1008 (policy violation) right after the handshake, the
 reason saying why.  Messages from the client are ignored.  All database and serialization work
-runs in the thread pool (:mod:`app.streams.service`).
+runs in the thread pool (:mod:`app.streams.service`); computing a message may plan and assign, so
+it first takes a turn at the runtime's write gate (see :class:`app.runtime.WriteGate`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Awaitable, Callable
+from typing import Literal
 
 import anyio
 from fastapi import APIRouter, WebSocket
@@ -69,6 +71,18 @@ def _reason(text: str) -> str:
     return text.encode()[:123].decode(errors="ignore")
 
 
+async def _assignment_message(runtime: Runtime, vehicle_id: str) -> str:
+    async with runtime.write_gate.turn(bounded=False):
+        return await run_in_threadpool(service.assignment_message, runtime, vehicle_id)
+
+
+async def _dashboard_message(
+    runtime: Runtime, kind: Literal["snapshot", "update"]
+) -> tuple[int, str]:
+    async with runtime.write_gate.turn(bounded=False):
+        return await run_in_threadpool(service.dashboard_message, runtime, kind)
+
+
 async def _refuse(websocket: WebSocket, reason: str) -> None:
     """Accept, then close with 1008: every client sees the code and the reason."""
     await websocket.accept()
@@ -107,7 +121,7 @@ async def assignment_stream(websocket: WebSocket, vehicle_id: str) -> None:
     async def push() -> None:
         state = await watcher.current()
         try:
-            message = await run_in_threadpool(service.assignment_message, runtime, vehicle_id)
+            message = await _assignment_message(runtime, vehicle_id)
             await websocket.send_text(message)
             checked_at = time.monotonic()
             while True:
@@ -119,7 +133,7 @@ async def assignment_stream(websocket: WebSocket, vehicle_id: str) -> None:
                 if not moved and time.monotonic() - checked_at < RECHECK_S:
                     continue
                 state, checked_at = now, time.monotonic()
-                new = await run_in_threadpool(service.assignment_message, runtime, vehicle_id)
+                new = await _assignment_message(runtime, vehicle_id)
                 # Any change, not only of version or horizon: loading a network clears the
                 # orders, and versions start again from 1.
                 if new != message:
@@ -143,13 +157,13 @@ async def dashboard_stream(websocket: WebSocket) -> None:
     watcher = _watcher(websocket)
 
     async def push() -> None:
-        revision, text = await run_in_threadpool(service.dashboard_message, runtime, "snapshot")
+        revision, text = await _dashboard_message(runtime, "snapshot")
         await websocket.send_text(text)
         while True:
             await anyio.sleep(POLL_INTERVAL_S)
             if (await watcher.current()).revision <= revision:
                 continue
-            revision, text = await run_in_threadpool(service.dashboard_message, runtime, "update")
+            revision, text = await _dashboard_message(runtime, "update")
             await websocket.send_text(text)
 
     await _until_disconnect(websocket, push)

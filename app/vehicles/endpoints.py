@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import AdminDep, ReaderDep, ReadSessionDep, RuntimeDep, SessionDep
-from app.errors import TooLarge, Unauthorized, responses
+from app.errors import TooLarge, Unauthorized, Unavailable, responses
 from app.store.sql import SqlStore
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleCreated, VehiclePublic
@@ -17,10 +17,10 @@ router = APIRouter(prefix="/v1/vehicles", tags=["vehicles"])
     "",
     status_code=201,
     response_model=VehicleCreated,
-    responses=responses(Unauthorized, TooLarge),
+    responses=responses(Unauthorized, TooLarge, Unavailable),
 )
 def register_vehicle(
-    body: VehicleCreate, session: SessionDep, runtime: RuntimeDep, _admin: AdminDep
+    body: VehicleCreate, _admin: AdminDep, session: SessionDep, runtime: RuntimeDep
 ) -> VehicleCreated:
     """Register a shuttle (admin); returns its id and bearer token."""
     return service.register(SqlStore(session, runtime.networks), body.name)
