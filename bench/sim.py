@@ -54,6 +54,7 @@ HTTP_TARGET_SPEEDUP = 100.0
 
 
 def line(name: str, value: str, target: str, ratio: float | None, ok: bool | None) -> None:
+    """Print one row of the table: figure, value, target, ratio to the target, verdict."""
     r = "" if ratio is None else f"{ratio:7.2f}x"
     verdict = "" if ok is None else ("ok" if ok else "MISSED")
     print(f"{name:<46} {value:>28}  {target:<20} {r:>9}  {verdict}", flush=True)
@@ -81,6 +82,7 @@ def in_process_episode(
 
 
 def bench_in_process(scenario: Scenario, args: argparse.Namespace) -> bool:
+    """The in-process hour, per planner; True when every planner meets the target."""
     in_process_episode(scenario, "expected_value", args.seed)  # imports and caches, unclocked
     ok_all = True
     for planner in PLANNERS:
@@ -128,6 +130,7 @@ def time_paper(runs: int, args: argparse.Namespace, tmp: Path) -> float:
 
 
 def bench_paper(args: argparse.Namespace, tmp: Path) -> bool:
+    """``experiment paper`` at 100 runs, measured or extrapolated; True when on target."""
     big = time_paper(args.paper_runs, args, tmp)
     per = f"{args.jobs} jobs"
     line(f"experiment paper --runs {args.paper_runs} ({per})", f"{big:.1f} s", "", None, None)
@@ -174,6 +177,7 @@ def bench_paper(args: argparse.Namespace, tmp: Path) -> bool:
 
 
 def bench_http(scenario: Scenario, args: argparse.Namespace, tmp: Path) -> bool:
+    """One simulated hour over HTTP against a live server; True when on target."""
     url = f"sqlite:///{tmp / 'sim.db'}"
     token = "bench-sim-admin"
     env = {
@@ -205,8 +209,9 @@ def bench_http(scenario: Scenario, args: argparse.Namespace, tmp: Path) -> bool:
         speedup / HTTP_TARGET_SPEEDUP,
         ok,
     )
-    requests = result.reports + result.assignment_requests + len(result.plans)
-    requests += len(result.mse_times_s)
+    # Every REST call of the episode: network, registrations, reports, orders, plans, samples.
+    requests = 1 + scenario.n_vehicles + result.reports + result.assignment_requests
+    requests += len(result.plans) + len(result.mse_times_s)
     line(
         f"  {result.reports} reports, {requests} requests",
         f"{requests / wall:.0f} req/s",
