@@ -146,12 +146,15 @@ class Dispatcher:
             beliefs = beliefs_of(s, store.stats(network_id, net))
             n_free = store.free_placed_count()
             n_placed = store.placed_count()
+            chance = self.planner == "chance_constrained"
+            # The chance-constrained costs need the CDF only up to mass eta (and 2 x fleet).
             fc = forecast(
                 net,
                 beliefs,
                 horizon=self.horizon_s,
-                min_count=n_free,
-                with_cdf=self.planner == "chance_constrained",
+                min_count=2 * n_free,
+                with_cdf=chance,
+                mass=s.eta if chance else 1.0 - 1e-9,
             )
             plan = plan_allocation(
                 fc, planner=self.planner, n_vehicles=n_free, eta=s.eta, true_counts=true_counts

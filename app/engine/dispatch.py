@@ -115,6 +115,7 @@ def forecast(
     horizon: float,
     min_count: int = 0,
     with_cdf: bool = True,
+    mass: float = _CDF_MASS,
 ) -> Forecast:
     """Predict customer arrivals at every node over a horizon.
 
@@ -133,6 +134,11 @@ def forecast(
         Compute the CDF.  Without it ``cdf`` has no columns: enough for the planners that use
         only the mean (expected value, sensing, oracle), and much cheaper for weak posteriors,
         whose heavy tails need long count ranges.
+    mass : float, default ``1 - 1e-9``
+        The count range grows until every row's CDF reaches `mass`, in (0, 1).  The
+        chance-constrained costs of ``v <= V`` vehicles at risk threshold ``eta`` are exact
+        with ``mass=eta`` and ``min_count >= 2 V``: the interval ``[0, max(2v, q_eta)]``
+        always satisfies the constraint, so the minimal one never reaches past the range.
 
     Returns
     -------
@@ -156,6 +162,8 @@ def forecast(
     if not (isinstance(horizon, (int, float)) and math.isfinite(horizon) and horizon > 0):
         raise ValueError(f"horizon must be a positive finite number of seconds, got {horizon!r}")
     integer(min_count, "min_count", allow_numpy=False)
+    if not (isinstance(mass, float) and 0.0 < mass < 1.0):
+        raise ValueError(f"mass must be a float in (0, 1), got {mass!r}")
     if beliefs.n_links != network.n_links or beliefs.n_nodes != network.n_nodes:
         raise ValueError(
             f"beliefs has {beliefs.n_links} links and {beliefs.n_nodes} nodes, the network "
@@ -180,9 +188,9 @@ def forecast(
         max(min_count, 8, int(np.ceil(np.max(mean) * 2 + 10 * np.sqrt(np.max(mean))))),
     )
     cdf = arrival_cdf(alpha, beta, a, b, horizon, k)
-    while k < _MAX_COUNT_CAP and np.any(cdf[:, -1] < _CDF_MASS):
+    while k < _MAX_COUNT_CAP and np.any(cdf[:, -1] < mass):
         k = min(2 * k, _MAX_COUNT_CAP)
-        short = cdf[:, -1] < _CDF_MASS
+        short = cdf[:, -1] < mass
         wider = np.empty((cdf.shape[0], k + 1))
         wider[~short] = np.concatenate(
             [cdf[~short], np.repeat(cdf[~short, -1:], k + 1 - cdf.shape[1], axis=1)], axis=1

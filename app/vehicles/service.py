@@ -16,10 +16,14 @@ from app.vehicles.schemas import VehicleCreated, VehiclePublic
 __all__ = ["fleet", "public", "register"]
 
 
-def register(store: Store, name: str) -> VehicleCreated:
-    """Register a shuttle: a fresh id and bearer token (only its hash is stored)."""
+def register(store: Store, name: str, *, vehicle_id: str | None = None) -> VehicleCreated:
+    """Register a shuttle: a fresh bearer token (only its hash is stored) and id.
+
+    `vehicle_id` replaces the random id, for simulations that must be reproducible (vehicles
+    are ordered by id when assignments are made).
+    """
     token = new_token()
-    vehicle_id = "v" + secrets.token_hex(6)
+    vehicle_id = vehicle_id or "v" + secrets.token_hex(6)
     store.add_vehicle(vehicle_id, name, hash_token(token))
     store.bump_fleet()
     return VehicleCreated(id=vehicle_id, name=name, token=token)

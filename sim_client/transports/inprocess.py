@@ -100,6 +100,7 @@ class InProcessTransport:
         self._ctx = _Context(self._settings, Metrics(), MemoryStores(net))
         self._dispatcher = Dispatcher(self._ctx, true_counts=true_counts)
         self._versions: dict[str, int] = {}
+        self._registered = 0
 
     def network(self) -> Json:
         """The network, shaped as ``GET /v1/network`` returns it."""
@@ -113,8 +114,10 @@ class InProcessTransport:
 
     def register(self, name: str) -> str:
         """Register a shuttle; returns its id."""
+        # Ids in registration order, so that a seed replays the same episode.
+        self._registered += 1
         with self._ctx.stores.write() as store:
-            return register(store, name).id
+            return register(store, name, vehicle_id=f"v{self._registered:06d}").id
 
     def report(self, vehicle_id: str, batch: Json) -> Json:
         """Accept one batch, validated by the service's schema and rules."""

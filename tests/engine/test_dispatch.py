@@ -6,6 +6,8 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.engine import (
     Beliefs,
@@ -147,3 +149,30 @@ def test_forecast_without_cdf_keeps_the_mean_and_refuses_the_chance_planner() ->
         np.testing.assert_array_equal(a.vehicles, b.vehicles)
     with pytest.raises(ValueError, match="with_cdf"):
         plan_allocation(lean, planner="chance_constrained", n_vehicles=4)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    eta=st.floats(0.05, 0.995),
+    n_vehicles=st.integers(0, 12),
+    scale=st.floats(0.01, 50.0),
+)
+def test_chance_costs_from_a_cdf_cut_at_eta_are_exact(
+    seed: int, eta: float, n_vehicles: int, scale: float
+) -> None:
+    net = grid_network(3, 4)
+    rng = np.random.default_rng(seed)
+    bel = Beliefs(
+        link_alpha=rng.uniform(0.2, 20.0, net.n_links),
+        link_beta=rng.uniform(5.0, 600.0, net.n_links) / scale,
+        node_a=rng.uniform(0.2, 10.0, net.n_nodes),
+        node_b=rng.uniform(0.2, 30.0, net.n_nodes),
+    )
+    full = forecast(net, bel, horizon=300.0, min_count=n_vehicles)
+    cut = forecast(net, bel, horizon=300.0, min_count=2 * n_vehicles, mass=eta)
+    assert cut.cdf.shape[1] <= max(full.cdf.shape[1], 2 * n_vehicles + 1)
+    a = plan_allocation(full, planner="chance_constrained", n_vehicles=n_vehicles, eta=eta)
+    b = plan_allocation(cut, planner="chance_constrained", n_vehicles=n_vehicles, eta=eta)
+    np.testing.assert_array_equal(a.cost, b.cost)
+    np.testing.assert_array_equal(a.vehicles, b.vehicles)

@@ -22,10 +22,12 @@ def test_an_episode_in_process_closes_its_books(planner: str) -> None:
     assert result.reports > 0
 
 
-def test_the_same_seed_gives_the_same_episode() -> None:
-    a = run_episode(planner="cc", until=600.0, seed=5).to_dict()
-    b = run_episode(planner="cc", until=600.0, seed=5).to_dict()
-    c = run_episode(planner="cc", until=600.0, seed=6).to_dict()
+@pytest.mark.parametrize("planner", ["cc", "sensing"])
+def test_the_same_seed_gives_the_same_episode(planner: str) -> None:
+    # Vehicle ids decide the order of assignment: they must not be random in process.
+    a = run_episode(planner=planner, until=1800.0, seed=5).to_dict()
+    b = run_episode(planner=planner, until=1800.0, seed=5).to_dict()
+    c = run_episode(planner=planner, until=1800.0, seed=6).to_dict()
     assert a == b
     assert a != c
 
