@@ -219,6 +219,12 @@ class World:
         (:func:`app.engine.node_rates`); the counter then adds every true arrival at the node
         (customers and non-customers) to it over the elapsed time, and the true customers and
         non-customers to the node's Beta.
+    waiting_link_counts : bool, default False
+        A waiting vehicle also reports, for each outgoing link of its node, the pedestrians who
+        entered it while the vehicle watched (the link count of a stationary observer, with the
+        watched time as window).  Not a sensor of the paper, whose waiting vehicles only count
+        non-customers; a what-if for the experiments: with it, waiting teaches the service
+        the node's pedestrian rate too.
 
     Raises
     ------
@@ -235,7 +241,12 @@ class World:
     """
 
     def __init__(
-        self, scenario: Scenario, *, rng: np.random.Generator, prior: Prior | None = None
+        self,
+        scenario: Scenario,
+        *,
+        rng: np.random.Generator,
+        prior: Prior | None = None,
+        waiting_link_counts: bool = False,
     ) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
@@ -243,8 +254,12 @@ class World:
         prior = Prior() if prior is None else prior
         if not isinstance(prior, Prior):
             raise ValueError(f"prior must be an app.engine.Prior, got {type(prior).__name__}")
+        if not isinstance(waiting_link_counts, bool):
+            raise ValueError("waiting_link_counts must be a bool")
+        self.waiting_link_counts = waiting_link_counts
         self.scenario = scenario
         self.network = net = scenario.network()
+        self._out_links = [net.out_links(n).tolist() for n in range(net.n_nodes)]
         children = rng.spawn(len(scenario.routes) + 1)
         self._field = PedestrianField(
             net,
@@ -696,22 +711,39 @@ class World:
         )
         self._continue(v)
 
+    def _watched_links(self, v: _Vehicle) -> list[Json]:
+        """Stationary link counts of a waiting vehicle (``waiting_link_counts`` only)."""
+        t = self._queue.now
+        if not self.waiting_link_counts or t <= v.obs_start:
+            return []
+        return [
+            {
+                "link": self._link_ids[link],
+                "pedestrians": self._field.link_count(link, v.obs_start, t),
+                "window_s": t - v.obs_start,
+                "time": t,
+            }
+            for link in self._out_links[v.node]
+        ]
+
     def _heartbeat(self, v: _Vehicle, token: int) -> None:
         if token != v.token:
             return
         obs = self._waiting_observation(v)
+        links = self._watched_links(v)
         v.obs_start = self._queue.now
         self._queue.schedule(v.obs_start + _HEARTBEAT_S, _P_VEHICLE, self._heartbeat, v, token)
-        self._report(v, node_observations=obs)
+        self._report(v, node_observations=obs, link_counts=links)
 
     def _depart(self, v: _Vehicle, token: int) -> None:
         if token != v.token or v.phase != _WAITING:
             return
         obs = self._waiting_observation(v)
+        links = self._watched_links(v)
         v.phase = _TRANSIENT
         v.token += 1
         if obs:
-            self._report(v, node_observations=obs)
+            self._report(v, node_observations=obs, link_counts=links)
         self._continue(v)
 
     def _idle_status(self, v: _Vehicle, token: int) -> None:

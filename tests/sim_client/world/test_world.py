@@ -336,3 +336,39 @@ def test_result_to_dict_is_plain_json() -> None:
     assert data["customers"] == result.customers
     assert data["mse_times_s"] == [60.0, 120.0, 180.0, 240.0, 300.0]
     assert isinstance(data["horizon_costs"], list) and not math.isnan(data["max_cost"])
+
+
+def _watching(transport: ScriptedTransport, node: str, out: set[str]) -> list[dict[str, Any]]:
+    """vehicle 0's reports while waiting at `node` (a node observation of its own node)."""
+    return [
+        b
+        for b in _by_vehicle(transport)["veh-0"]
+        if any(o["node"] == node for o in b["node_observations"])
+        and not ({c["link"] for c in b["link_counts"]} - out)
+        and b["status"]["node"] == node
+    ]
+
+
+def test_waiting_link_counts_are_the_pedestrians_entering_each_outgoing_link() -> None:
+    node = ORIGINS[0]
+    world = World(SCENARIO, rng=np.random.default_rng(11), waiting_link_counts=True)
+    transport = ScriptedTransport(world.network, waits={0: node})
+    world.run(transport)
+    net = world.network
+    out = {net.link_ids[i] for i in net.out_links(net.node_index(node))}
+    watched = [b for b in _watching(transport, node, out) if b["link_counts"]]
+    assert len(watched) >= 5
+    seen = 0
+    for b in watched:
+        assert {c["link"] for c in b["link_counts"]} == out
+        for c in b["link_counts"]:
+            t0 = c["time"] - c["window_s"]
+            link = net.link_index(c["link"])
+            assert c["pedestrians"] == world._field.link_count(link, t0, c["time"])
+            seen += c["pedestrians"]
+    assert seen > 0
+    # Off by default: the same waiting reports carry no link counts.
+    _world, plain, _ = _episode(11, waits={0: node})
+    heartbeats = _watching(plain, node, out)
+    assert len(heartbeats) >= 5
+    assert not any(b["link_counts"] for b in heartbeats)
