@@ -23,17 +23,17 @@ STALE = "openapi/openapi.json is stale: run `hailfleet openapi` and commit the r
 # The error statuses each operation may answer with, as its router's `responses=` declares:
 # 401 wrong or missing token (reads too, when `open_reads` is off), 403 another vehicle's
 # token, 404 unknown vehicle or node, 409 a reused `seq`, 413 a body over the limit, 422 any
-# invalid input.
+# invalid input, 503 no turn at the database writer (or no pooled connection) in time.
 ERRORS: dict[str, set[int]] = {
     "GET /healthz": set(),
     "GET /metrics": set(),
     "GET /v1/network": {401, 422},
-    "PUT /v1/network": {401, 413, 422},
+    "PUT /v1/network": {401, 413, 422, 503},
     "GET /v1/vehicles": {401, 422},
-    "POST /v1/vehicles": {401, 413, 422},
-    "POST /v1/vehicles/{vehicle_id}/observations": {401, 403, 404, 409, 413, 422},
-    "GET /v1/vehicles/{vehicle_id}/assignment": {401, 403, 404, 422},
-    "GET /v1/plan": {401, 422},
+    "POST /v1/vehicles": {401, 413, 422, 503},
+    "POST /v1/vehicles/{vehicle_id}/observations": {401, 403, 404, 409, 413, 422, 503},
+    "GET /v1/vehicles/{vehicle_id}/assignment": {401, 403, 404, 422, 503},
+    "GET /v1/plan": {401, 422, 503},
     "GET /v1/posteriors/links": {401, 422},
     "GET /v1/posteriors/nodes": {401, 422},
     "GET /v1/nodes/{node_id}/forecast": {401, 404, 422},

@@ -172,7 +172,7 @@ class Dispatcher:
             )
             # A new horizon gives every explorer a new route; a plan made again within the
             # horizon (more vehicles placed) lets routes being driven run on.
-            fresh = store.state().assigned_horizon != horizon
+            fresh = store.state(for_update=True).assigned_horizon != horizon
             self._assign(store, net, beliefs, plan.vehicles, horizon, fresh=fresh)
 
     # -- assignments ---------------------------------------------------------------------
@@ -281,7 +281,9 @@ class Dispatcher:
             )
         if stale:
             with self.stores.write() as store:
-                state = store.state()
+                # Locked: a concurrent assigner (another request or worker) waits, then sees
+                # the assignment done.
+                state = store.state(for_update=True)
                 if state.assigned_revision != state.fleet_revision or (
                     state.assigned_horizon != horizon
                 ):

@@ -97,7 +97,10 @@ class Store(Protocol):
     """The tables the services read and write, inside one transaction."""
 
     # -- clock and network
-    def state(self) -> StateRow: ...
+    def state(self, *, for_update: bool = False) -> StateRow:
+        """The service state; `for_update` locks its row until the transaction ends (so that
+        concurrent assigners take turns: they all end by updating it anyway)."""
+        ...
     def current_network(self) -> tuple[int, Network]: ...
 
     # -- the event log and statistics

@@ -85,7 +85,7 @@ class MemoryStore:
 
     # -- clock and network
 
-    def state(self) -> StateRow:
+    def state(self, *, for_update: bool = False) -> StateRow:
         t = self._t
         return StateRow(
             t.clock,

@@ -154,8 +154,11 @@ class SqlStore:
 
     # -- clock and network
 
-    def state(self) -> StateRow:
-        row = self._conn.execute(_STATE).first()
+    def state(self, *, for_update: bool = False) -> StateRow:
+        # FOR NO KEY UPDATE, the lock the UPDATE takes anyway; a no-op on SQLite, whose writers
+        # are serialized.
+        stmt = _STATE.with_for_update(key_share=True) if for_update else _STATE
+        row = self._conn.execute(stmt).first()
         assert row is not None, "service_state is created by the first migration's seed"
         return StateRow(float(row[0]), bool(row[1]), row[2], row[3], row[4], row[5])
 
