@@ -101,6 +101,7 @@ class Store(Protocol):
         """The service state; `for_update` locks its row until the transaction ends (so that
         concurrent assigners take turns: they all end by updating it anyway)."""
         ...
+
     def current_network(self) -> tuple[int, Network]: ...
 
     # -- the event log and statistics
