@@ -85,17 +85,19 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
         lines += [
             "",
             "Diagnostics of the plans (mean ± std over runs): vehicles the plan kept waiting "
-            "per horizon, and the share of them waiting at an origin of a customer-carrying "
-            "route.",
+            "per horizon, the same in the first horizon, and the share of them waiting at an "
+            "origin of a customer-carrying route.",
             "",
-            "| planner | waiting vehicles per horizon | share at customer origins |",
-            "| --- | --- | --- |",
+            "| planner | waiting vehicles per horizon | in the first horizon | "
+            "share at customer origins |",
+            "| --- | --- | --- | --- |",
         ]
         rows = [(_NAMES[n], ride[n]) for n in ("sensing", "expected_value", "oracle")]
         rows += [(f"chance-constrained, eta {k}", r) for k, r in ride["chance_constrained"].items()]
         for name, r in rows:
             lines.append(
                 f"| {name} | {_ms(r['waiting_vehicles'])} | "
+                f"{_ms(r.get('waiting_first_horizon', {'mean': None, 'std': None}))} | "
                 f"{_ms(r['waiting_at_customer_origins'])} |"
             )
     lines += [
@@ -264,8 +266,10 @@ def _where_vehicles_waited(results: Mapping[str, Any]) -> list[str]:
         ("expected value", ride["expected_value"]),
         ("oracle", ride["oracle"]),
     ]
+    first = {name: r.get("waiting_first_horizon", {"mean": None})["mean"] for name, r in rows}
     parts = [
-        f"{name} kept {_f(r['waiting_vehicles']['mean'])} vehicles waiting per horizon, "
+        f"{name} kept {_f(r['waiting_vehicles']['mean'])} vehicles waiting per horizon "
+        f"({_f(first[name])} in the first), "
         f"{_pct(r['waiting_at_customer_origins']['mean']).lstrip('+')} of them at customer "
         "origins"
         for name, r in rows
@@ -274,7 +278,9 @@ def _where_vehicles_waited(results: Mapping[str, Any]) -> list[str]:
         "",
         "Where the plans put vehicles (from the diagnostics above): " + "; ".join(parts) + ". "
         "A vehicle kept waiting away from the customer origins serves no customer there and "
-        "drives no link: it learns only about the node it waits at.",
+        "drives no link: it learns only about the node it waits at. (The paper has the "
+        "expected-value and chance-constrained planners send every vehicle exploring at "
+        "first, waiting only after about 10 minutes.)",
     ]
 
 

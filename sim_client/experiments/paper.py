@@ -61,7 +61,11 @@ ESTIMATION_STRATEGIES: Final[tuple[str, ...]] = (
 _BASELINES: Final[tuple[str, ...]] = ("sensing", "expected_value", "oracle")
 _SCENARIOS: Final[tuple[str, ...]] = ("paper-campus",)
 # Optional per-episode diagnostics, summarised when every episode reports them.
-_DIAGNOSTICS: Final[tuple[str, ...]] = ("waiting_vehicles", "waiting_at_customer_origins")
+_DIAGNOSTICS: Final[tuple[str, ...]] = (
+    "waiting_vehicles",
+    "waiting_first_horizon",
+    "waiting_at_customer_origins",
+)
 _EPISODE_KEYS: Final[tuple[str, ...]] = (
     "served_fraction",
     "max_cost",
@@ -284,7 +288,8 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         ``served_fraction``, ``max_cost``, ``customers``, ``served``, ``mse_times_s``,
         ``mse`` and ``stationary_mse`` of the episode's :class:`EpisodeResult`, and two
         diagnostics of its plans: ``waiting_vehicles`` (vehicles the plan keeps waiting,
-        mean over horizons) and ``waiting_at_customer_origins`` (the share of those waiting
+        mean over horizons), ``waiting_first_horizon`` (the same in the first horizon) and
+        ``waiting_at_customer_origins`` (the share of those waiting
         at an origin of a customer-carrying route; NaN if none waited).
     """
     from sim_client.transports.inprocess import InProcessTransport
@@ -309,6 +314,7 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     at_origins = sum(v for plan in result.plans for n, v in plan.items() if n in origins)
     return {
         "waiting_vehicles": float(np.mean(waiting)) if waiting else math.nan,
+        "waiting_first_horizon": float(waiting[0]) if waiting else math.nan,
         "waiting_at_customer_origins": at_origins / sum(waiting) if sum(waiting) else math.nan,
         "served_fraction": float(result.served_fraction),
         "max_cost": float(result.max_cost),

@@ -30,6 +30,7 @@ def _episode(spec: EpisodeSpec, base: dict[str, float]) -> dict[str, Any]:
     waiting = {"sensing": 0.0, "oracle": 3.0}.get(spec.planner, 2.0)
     return {
         "waiting_vehicles": waiting,
+        "waiting_first_horizon": 0.0,
         "waiting_at_customer_origins": float("nan") if waiting == 0.0 else 0.6 + noise,
         "served_fraction": served,
         "max_cost": 100.0 * (1.0 - served),

@@ -176,7 +176,8 @@ def test_aggregates_are_the_episode_statistics() -> None:
 
 def _no_diagnostics(spec: EpisodeSpec) -> dict[str, Any]:
     out = fake_episode(spec)
-    del out["waiting_vehicles"], out["waiting_at_customer_origins"]
+    for key in ("waiting_vehicles", "waiting_first_horizon", "waiting_at_customer_origins"):
+        del out[key]
     return out
 
 
@@ -274,7 +275,7 @@ def test_report_says_plainly_when_the_ranking_differs(tmp_path: Path) -> None:
     assert "**DIFFERS**" in report
     assert "- Paper: chance-constrained (eta 0.9) serves more customers than sensing." in report
     assert "Where the plans put vehicles" in report
-    assert "oracle kept 3 vehicles waiting per horizon" in report
+    assert "oracle kept 3 vehicles waiting per horizon (0 in the first)" in report
 
 
 def test_single_experiments_write_only_their_figure(tmp_path: Path) -> None:
