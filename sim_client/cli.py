@@ -66,6 +66,7 @@ def _run(args: argparse.Namespace) -> int:
         load=not args.keep_network,
         speed=args.speed,
         until=args.until,
+        waiting_link_counts=args.waiting_link_counts,
     )
     summary = result.to_dict()
     keys = ("customers", "served", "walked", "served_fraction", "max_cost", "reports")
@@ -83,6 +84,7 @@ def _demo(args: argparse.Namespace) -> int:
         planner=args.planner,
         seed=args.seed,
         stay=not args.once,
+        waiting_link_counts=not args.paper_sensors,
     )
 
 
@@ -133,6 +135,11 @@ def _parser() -> argparse.ArgumentParser:
     run_.add_argument(
         "--keep-network", action="store_true", help="do not load the scenario's network first"
     )
+    run_.add_argument(
+        "--waiting-link-counts",
+        action="store_true",
+        help="waiting vehicles also count pedestrians entering each outgoing link",
+    )
     run_.set_defaults(func=_run)
 
     demo = sub.add_parser("demo", help="the service, a simulated fleet at 10x and the dashboard")
@@ -146,6 +153,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--once", action="store_true", help="stop after the episode")
+    demo.add_argument(
+        "--paper-sensors",
+        action="store_true",
+        help="waiting shuttles only count non-customers (no outgoing link counts)",
+    )
     demo.set_defaults(func=_demo)
 
     add_experiment_subcommand(sub)

@@ -45,6 +45,7 @@ def demo(
     seed: int = 0,
     directory: str | Path = ".demo",
     stay: bool = True,
+    waiting_link_counts: bool = True,
 ) -> int:
     """Run the demo; returns the exit status.
 
@@ -62,6 +63,11 @@ def demo(
         Holds the demo's database and the service's log; emptied first.
     stay : bool, default True
         Keep the service running after the episode until interrupted.
+    waiting_link_counts : bool, default True
+        The shuttles' waiting sensors also count pedestrians leaving by each outgoing link,
+        so that parked shuttles teach the service their node's rate (see
+        :class:`sim_client.world.World`; the paper's sensors alone leave a shuttle parked
+        at a quiet node learning nothing).
     """
     work = Path(directory)
     shutil.rmtree(work, ignore_errors=True)
@@ -90,6 +96,7 @@ def demo(
                 url=url,
                 admin_token=token,
                 speed=speed,
+                waiting_link_counts=waiting_link_counts,
             )
             print(
                 f"Done: {result.served} of {result.customers} customers served "

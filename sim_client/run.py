@@ -55,6 +55,7 @@ def run_episode(
     load: bool = True,
     speed: float | None = None,
     until: float | None = None,
+    waiting_link_counts: bool = False,
 ) -> EpisodeResult:
     """Play one episode of `scenario` and return its result.
 
@@ -81,6 +82,9 @@ def run_episode(
         Simulated seconds per wall-clock second; as fast as possible when omitted.
     until : float, optional
         Stop at this simulated time instead of the scenario's end.
+    waiting_link_counts : bool, default False
+        Waiting vehicles also report their node's outgoing link counts (see
+        :class:`sim_client.world.World`).
 
     Returns
     -------
@@ -95,7 +99,7 @@ def run_episode(
         raise ValueError(f"planner must be one of {sorted(PLANNER_ALIASES)}, got {planner!r}")
     name = PLANNER_ALIASES[planner]
     sc = make_scenario(scenario, seed=scenario_seed)
-    world = World(sc, rng=np.random.default_rng(seed))
+    world = World(sc, rng=np.random.default_rng(seed), waiting_link_counts=waiting_link_counts)
     transport: Transport
     if url is None:
         transport = InProcessTransport(

@@ -319,6 +319,15 @@ def write_report(results: Mapping[str, Any], path: Path, *, figures: Sequence[st
         f"planner-comparison samples {cfg['samples']}. Standard deviations are population "
         "standard deviations (ddof 0).",
         "",
+        "Sensors: "
+        + (
+            "the paper's, plus the what-if `--waiting-link-counts` (a waiting vehicle also "
+            "reports how many pedestrians entered each outgoing link of its node while it "
+            "watched)."
+            if cfg.get("waiting_link_counts")
+            else "the paper's (moving-observer link counts; non-customers seen at nodes; pickups)."
+        ),
+        "",
     ]
     claims: list[_Claim] = []
     if "ride_hailing" in results:

@@ -95,6 +95,9 @@ class EpisodeSpec:
     scenario_seed : int
         Seed of the scenario's routes (``paper_campus_scenario(seed=...)``); the campus
         network itself is always the same.
+    waiting_link_counts : bool
+        The world's what-if sensor (:class:`sim_client.world.World`): waiting vehicles also
+        report the link counts of their node's outgoing links.
     """
 
     planner: str
@@ -104,6 +107,7 @@ class EpisodeSpec:
     spawn_key: tuple[int, ...]
     scenario: str = "paper-campus"
     scenario_seed: int = 0
+    waiting_link_counts: bool = False
 
     def seed_sequence(self) -> np.random.SeedSequence:
         """A new ``SeedSequence`` for the world's generator, the same on every call.
@@ -146,6 +150,9 @@ class PaperConfig:
         Sampled arrival vectors per standard deviation in the planner comparison.
     stds : tuple of float
         Standard deviations of the planner comparison.
+    waiting_link_counts : bool
+        Give waiting vehicles the what-if sensor of
+        :class:`sim_client.world.World` (default: the paper's sensors only).
     """
 
     runs: int = 100
@@ -157,6 +164,7 @@ class PaperConfig:
     estimation_eta: float = 0.9
     samples: int = 1000
     stds: tuple[float, ...] = field(default=DEFAULT_STDS)
+    waiting_link_counts: bool = False
 
     def __post_init__(self) -> None:
         for name in ("runs", "samples"):
@@ -195,6 +203,7 @@ class PaperConfig:
             "estimation_eta": self.estimation_eta,
             "samples": self.samples,
             "stds": list(self.stds),
+            "waiting_link_counts": self.waiting_link_counts,
         }
 
 
@@ -268,6 +277,7 @@ def episode_specs(config: PaperConfig) -> list[EpisodeSpec]:
             spawn_key=tuple(int(k) for k in world_seeds[run].spawn_key),
             scenario=config.scenario,
             scenario_seed=route_seeds[run],
+            waiting_link_counts=config.waiting_link_counts,
         )
         for planner, eta in configs
         for run in range(config.runs)
@@ -296,7 +306,11 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     from sim_client.world import World, paper_campus_scenario
 
     scenario = paper_campus_scenario(seed=spec.scenario_seed)
-    world = World(scenario, rng=np.random.default_rng(spec.seed_sequence()))
+    world = World(
+        scenario,
+        rng=np.random.default_rng(spec.seed_sequence()),
+        waiting_link_counts=spec.waiting_link_counts,
+    )
     transport = InProcessTransport(
         scenario.network_data,
         planner=spec.planner,
@@ -596,6 +610,7 @@ def _cli(args: argparse.Namespace) -> int:
         experiments=experiments,
         scenario_seed=args.scenario_seed,
         samples=args.samples,
+        waiting_link_counts=args.waiting_link_counts,
     )
     jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
     _check_jobs(jobs, args.backend, args.scheduler)
@@ -645,5 +660,10 @@ def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         type=int,
         default=None,
         help="fix every run's routes to this seed (default: each run draws its own routes)",
+    )
+    paper.add_argument(
+        "--waiting-link-counts",
+        action="store_true",
+        help="what-if: waiting vehicles also count pedestrians entering each outgoing link",
     )
     paper.set_defaults(func=_cli)
