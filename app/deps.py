@@ -9,12 +9,13 @@ any dependency that reads the database, so that no connection is held while wait
 from __future__ import annotations
 
 import hmac
-from collections.abc import AsyncIterator, Iterator
-from typing import Annotated
+from collections.abc import AsyncIterator, Callable, Iterator
+from typing import Annotated, TypeVar
 
+import anyio.to_thread
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from app.errors import Forbidden, NotFound, Unauthorized
@@ -24,6 +25,7 @@ from app.security import hash_token, token_matches
 
 __all__ = [
     "AdminDep",
+    "CredentialsDep",
     "ReadSessionDep",
     "ReaderDep",
     "RuntimeDep",
@@ -31,7 +33,10 @@ __all__ = [
     "VehicleDep",
     "VehicleReadDep",
     "WriteGateDep",
+    "as_vehicle",
 ]
+
+T = TypeVar("T")
 
 _bearer = HTTPBearer(auto_error=False)
 
@@ -148,6 +153,77 @@ def _authenticate(
     if vehicle is None and _is_admin(runtime, credentials):
         raise NotFound(f"no vehicle {vehicle_id!r}", field="vehicle_id")
     raise Unauthorized("wrong vehicle token")
+
+
+_TOKEN_HASH = select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id"))
+
+
+def _vehicle_id(
+    vehicle_id: str,
+    session: Session,
+    runtime: Runtime,
+    credentials: HTTPAuthorizationCredentials | None,
+) -> str:
+    """The id of the path's vehicle if the token is its own (one indexed read), else the error
+    of :func:`_authenticate`."""
+    if credentials is not None and "\x00" not in vehicle_id:
+        stored = session.connection().execute(_TOKEN_HASH, {"b_id": vehicle_id}).scalar()
+        if stored is not None and token_matches(credentials.credentials, stored):
+            return vehicle_id
+    return _authenticate(vehicle_id, session, runtime, credentials).id
+
+
+def _write_as_vehicle(
+    runtime: Runtime,
+    vehicle_id: str,
+    credentials: HTTPAuthorizationCredentials | None,
+    work: Callable[[Session, str], T],
+) -> T:
+    with runtime.session_factory() as session:
+        try:
+            result = work(session, _vehicle_id(vehicle_id, session, runtime, credentials))
+            session.commit()
+        except BaseException:
+            session.rollback()
+            raise
+    return result
+
+
+async def as_vehicle(
+    runtime: Runtime,
+    vehicle_id: str,
+    credentials: HTTPAuthorizationCredentials | None,
+    work: Callable[[Session, str], T],
+) -> T:
+    """Run ``work(session, vehicle_id)`` in one write transaction, as the path's vehicle.
+
+    The whole request's database work in one worker-thread hop: a turn at the write gate is
+    taken on the event loop first (:class:`app.errors.Unavailable` after its timeout), then the
+    token is checked, `work` runs and the transaction commits, all in the same thread, before
+    the turn is given back.  An error rolls everything back.  The caller must not hold a turn
+    already (nor a :data:`SessionDep`): this takes its own.
+
+    Parameters
+    ----------
+    runtime
+        The service's runtime.
+    vehicle_id
+        The vehicle of the path.
+    credentials
+        The request's bearer token, if any: the vehicle's own, or the error of
+        :func:`require_vehicle` (401, 403, or 404 for an admin token and an unknown vehicle).
+    work
+        What to do in the transaction; it must not commit.
+
+    Returns
+    -------
+    T
+        What `work` returned, once committed.
+    """
+    async with runtime.write_gate.turn():
+        return await anyio.to_thread.run_sync(
+            _write_as_vehicle, runtime, vehicle_id, credentials, work
+        )
 
 
 def _token_owner(session: Session, token: str) -> Vehicle | None:

@@ -146,6 +146,12 @@ async def run_load(
     return len(latencies), time.perf_counter() - start, latencies
 
 
+def server_cpu_s(pid: int) -> float:
+    """User + system CPU seconds the server process (all its threads) has used so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def pct(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
@@ -252,14 +258,21 @@ async def bench(base_url: str, admin: str, args: argparse.Namespace) -> dict[str
     loads = {"healthz": healthz, "single": post_single, "batch": post_batch}
     best = dict.fromkeys(loads, 0.0)
     pooled: dict[str, list[float]] = {name: [] for name in loads}
+    cpu = {name: [0.0, 0.0, 0] for name in loads}  # server s, client s, requests
     for round_ in range(args.rounds):
         for name, make in loads.items():
             spy = _profile(args, name) if round_ == 0 and name != "healthz" else None
+            s0, c0 = server_cpu_s(args.server_pid), time.process_time()
             n, el, lat = await run_load(base_url, args.clients, args.duration, 100_000, make)
+            cpu[name][0] += server_cpu_s(args.server_pid) - s0
+            cpu[name][1] += time.process_time() - c0
+            cpu[name][2] += n
             _wait(spy)
             best[name] = max(best[name], n / el)
             pooled[name] += lat
     for name in loads:
+        res[f"{name}_server_cpu_ms"] = 1e3 * cpu[name][0] / max(1, cpu[name][2])
+        res[f"{name}_client_cpu_ms"] = 1e3 * cpu[name][1] / max(1, cpu[name][2])
         res[f"{name}_rps"] = best[name]
         res[f"{name}_p50"] = pct(pooled[name], 0.5)
         res[f"{name}_p99"] = pct(pooled[name], 0.99)
@@ -292,6 +305,16 @@ async def bench(base_url: str, admin: str, args: argparse.Namespace) -> dict[str
     return res
 
 
+def _cpu_line(res: dict[str, float], name: str) -> None:
+    line(
+        "  CPU per request: server / client",
+        f"{res[f'{name}_server_cpu_ms']:.3f} / {res[f'{name}_client_cpu_ms']:.3f} ms",
+        "",
+        None,
+        None,
+    )
+
+
 def report(res: dict[str, float], args: argparse.Namespace) -> bool:
     ceiling = res["healthz_rps"]
     print(
@@ -314,6 +337,7 @@ def report(res: dict[str, float], args: argparse.Namespace) -> bool:
         None,
         None,
     )
+    _cpu_line(res, "healthz")
     ratio = res["single_rps"] / ceiling
     ok_single = ratio >= 0.5
     line(
@@ -326,6 +350,7 @@ def report(res: dict[str, float], args: argparse.Namespace) -> bool:
         None,
         None,
     )
+    _cpu_line(res, "single")
     ratio = res["batch_obs"] / 50_000
     ok_batch = ratio >= 1.0
     line(
@@ -343,6 +368,7 @@ def report(res: dict[str, float], args: argparse.Namespace) -> bool:
         res["batch_rps"] / ceiling,
         None,
     )
+    _cpu_line(res, "batch")
     ratio = res["plan_p50_ms"] / 20.0
     ok_plan = res["plan_p50_ms"] <= 20.0  # the median: single plans catch scheduler noise
     line(

@@ -31,22 +31,29 @@ class Delta:
     observations: int = 0
 
 
-def _node(net: Network, node_id: str, where: str) -> int:
+# Field names of bad items are only formatted when an item is bad: the valid path of a large
+# batch should not build two strings per item.
+
+
+def _node(net: Network, node_id: str, part: str, i: int | None) -> int:
     try:
         return net.node_index(node_id)
     except ValueError:
+        where = f"{part}.node" if i is None else f"{part}[{i}].node"
         raise Invalid(f"{where}: unknown node {node_id!r}", field=where) from None
 
 
-def _link(net: Network, link_id: str, where: str) -> int:
+def _link(net: Network, link_id: str, i: int) -> int:
     try:
         return net.link_index(link_id)
     except ValueError:
+        where = f"link_counts[{i}].link"
         raise Invalid(f"{where}: unknown link {link_id!r}", field=where) from None
 
 
-def _time(value: float, event_time: float, where: str) -> None:
+def _time(value: float, event_time: float, part: str, i: int | None) -> None:
     if value > event_time:
+        where = f"{part}.time" if i is None else f"{part}[{i}].time"
         raise Invalid(
             f"{where} = {value} is after the batch's event_time {event_time}", field=where
         )
@@ -55,34 +62,31 @@ def _time(value: float, event_time: float, where: str) -> None:
 def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
     """The statistics increments of `batch` on `net`, or `Invalid` naming the bad field."""
     d = Delta()
+    event_time = batch.event_time
     for i, lc in enumerate(batch.link_counts):
-        where = f"link_counts[{i}]"
-        link = _link(net, lc.link, f"{where}.link")
-        _time(lc.time, batch.event_time, f"{where}.time")
+        link = _link(net, lc.link, i)
+        _time(lc.time, event_time, "link_counts", i)
         d.link_pedestrians[link] += lc.pedestrians
         d.link_window_us[link] += max(1, round(lc.window_s * 1e6))
     for i, no in enumerate(batch.node_observations):
-        where = f"node_observations[{i}]"
-        node = _node(net, no.node, f"{where}.node")
-        _time(no.time, batch.event_time, f"{where}.time")
+        node = _node(net, no.node, "node_observations", i)
+        _time(no.time, event_time, "node_observations", i)
         d.node_non_customers[node] += no.non_customers
     events: list[tuple[float, int, int, str, float | None, float | None]] = []
     for i, pu in enumerate(batch.pickups):
-        where = f"pickups[{i}]"
-        node = _node(net, pu.node, f"{where}.node")
-        _time(pu.time, batch.event_time, f"{where}.time")
+        node = _node(net, pu.node, "pickups", i)
+        _time(pu.time, event_time, "pickups", i)
         d.node_customers[node] += 1
         d.hails[(node, math.floor(pu.time / horizon_s))] += 1
         events.append((pu.time, 0, node, "serving", None, None))
     for i, do in enumerate(batch.dropoffs):
-        where = f"dropoffs[{i}]"
-        node = _node(net, do.node, f"{where}.node")
-        _time(do.time, batch.event_time, f"{where}.time")
+        node = _node(net, do.node, "dropoffs", i)
+        _time(do.time, event_time, "dropoffs", i)
         events.append((do.time, 1, node, "free", None, None))
     if batch.status is not None:
         st = batch.status
-        node = _node(net, st.node, "status.node")
-        _time(st.time, batch.event_time, "status.time")
+        node = _node(net, st.node, "status", None)
+        _time(st.time, event_time, "status", None)
         events.append((st.time, 2, node, st.state, st.x, st.y))
     if events:
         d.state = max(events, key=lambda e: (e[0], e[1]))

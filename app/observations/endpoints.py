@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from fastapi import APIRouter
+from sqlalchemy.orm import Session
 
-from app.deps import RuntimeDep, SessionDep, VehicleDep
+from app.deps import CredentialsDep, RuntimeDep, as_vehicle
 from app.errors import (
     Conflict,
     Forbidden,
@@ -26,16 +27,19 @@ router = APIRouter(prefix="/v1/vehicles", tags=["observations"])
     response_model=BatchAck,
     responses=responses(Unauthorized, Forbidden, NotFound, Conflict, TooLarge, Unavailable),
 )
-def post_observations(
+async def post_observations(
     vehicle_id: str,
     body: BatchCreate,
-    vehicle: VehicleDep,
-    session: SessionDep,
     runtime: RuntimeDep,
+    credentials: CredentialsDep,
 ) -> BatchAck:
     """Report a batch of observations (the vehicle's own token).
 
     Applied whole or not at all; a retry with the same `seq` and body is acknowledged again and
     counted once, the same `seq` with a different body is 409.
     """
-    return service.ingest(SqlStore(session, runtime.networks), runtime, vehicle.id, body)
+
+    def work(session: Session, vid: str) -> BatchAck:
+        return service.ingest(SqlStore(session, runtime.networks), runtime, vid, body)
+
+    return await as_vehicle(runtime, vehicle_id, credentials, work)

@@ -13,32 +13,59 @@ from app.observations.delta import Delta, resolve
 from app.observations.schemas import BatchAck, BatchCreate
 from app.store import Context, OrderRow, Store, VehicleRow
 
-__all__ = ["digest_of", "fleet_changed", "ingest"]
+__all__ = ["digest_of", "fleet_changed", "ingest", "legacy_digest_of"]
 
 
 def digest_of(batch: BatchCreate) -> tuple[str, str]:
-    """Canonical JSON of a batch and its SHA-256: what makes a retry recognisable."""
+    """Canonical JSON of a batch and its SHA-256: what makes a retry recognisable.
+
+    The JSON is pydantic's serialization of the validated batch (every field, in the model's
+    order), so equal batches give equal text however the client spelled them.
+    """
+    raw = batch.model_dump_json().encode()
+    return raw.decode(), hashlib.sha256(raw).hexdigest()
+
+
+def legacy_digest_of(batch: BatchCreate) -> str:
+    """The digest batches were logged with before :func:`digest_of` (sorted-key JSON).
+
+    Consulted only when a retry's digest differs from the logged one, so that a batch accepted
+    before the change is still recognised when it is retried.
+    """
     text = json.dumps(batch.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
-    return text, hashlib.sha256(text.encode()).hexdigest()
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def ingest(store: Store, ctx: Context, vehicle_id: str, batch: BatchCreate) -> BatchAck:
     """Accept `batch` from the vehicle, or acknowledge it again if it is a retry.
 
-    Everything is validated before anything is written, and the caller's transaction makes
-    the writes one unit.
+    The batch is logged first (a retry finds its (vehicle, seq) taken, the one extra read is
+    on that path), then validated, then applied: any error undoes the whole transaction, log
+    entry included, and the caller's transaction makes the writes one unit.
     """
     settings = ctx.settings
     text, digest = digest_of(batch)
-    existing = store.batch(vehicle_id, batch.seq)
-    if existing is not None:
-        return _again(store, existing, digest, batch.seq)
     n_items = (
         len(batch.link_counts)
         + len(batch.node_observations)
         + len(batch.pickups)
         + len(batch.dropoffs)
     )
+    network_id, net = store.current_network()
+    inserted = store.log_batch(
+        vehicle_id=vehicle_id,
+        seq=batch.seq,
+        digest=digest,
+        body=text,
+        network_id=network_id,
+        event_time=batch.event_time,
+        n_observations=n_items + (batch.status is not None),
+    )
+    if not inserted:
+        # Accepted before, or by a concurrent request that committed first.
+        existing = store.batch(vehicle_id, batch.seq)
+        assert existing is not None
+        return _again(store, existing, digest, batch)
     if n_items > settings.max_batch_items:
         raise TooLarge(
             f"a batch holds at most {settings.max_batch_items} observations, got {n_items}",
@@ -51,22 +78,7 @@ def ingest(store: Store, ctx: Context, vehicle_id: str, batch: BatchCreate) -> B
             f"of the service clock {state.clock}",
             field="event_time",
         )
-    network_id, net = store.current_network()
     delta = resolve(batch, net, settings.horizon_s)
-    inserted = store.log_batch(
-        vehicle_id=vehicle_id,
-        seq=batch.seq,
-        digest=digest,
-        body=text,
-        network_id=network_id,
-        event_time=batch.event_time,
-        n_observations=delta.observations,
-    )
-    if not inserted:
-        # A concurrent request with the same (vehicle, seq) committed first.
-        existing = store.batch(vehicle_id, batch.seq)
-        assert existing is not None
-        return _again(store, existing, digest, batch.seq)
     store.add_stats(network_id, delta)
     changed = _apply_state(store, vehicle_id, delta, net.link_destination)
     clock = store.advance(batch.event_time, fleet_changed=changed)
@@ -74,10 +86,12 @@ def ingest(store: Store, ctx: Context, vehicle_id: str, batch: BatchCreate) -> B
     return BatchAck(seq=batch.seq, duplicate=False, observations=delta.observations, clock=clock)
 
 
-def _again(store: Store, existing: tuple[str, int], digest: str, seq: int) -> BatchAck:
-    if existing[0] != digest:
-        raise Conflict(f"batch {seq} was already accepted with a different body", field="seq")
-    return BatchAck(seq=seq, duplicate=True, observations=existing[1], clock=store.state().clock)
+def _again(store: Store, existing: tuple[str, int], digest: str, batch: BatchCreate) -> BatchAck:
+    if existing[0] != digest and existing[0] != legacy_digest_of(batch):
+        raise Conflict(f"batch {batch.seq} was already accepted with a different body", field="seq")
+    return BatchAck(
+        seq=batch.seq, duplicate=True, observations=existing[1], clock=store.state().clock
+    )
 
 
 def fleet_changed(

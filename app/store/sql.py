@@ -8,6 +8,7 @@ the ORM's per-statement bookkeeping on the hot paths.
 from __future__ import annotations
 
 import json
+import weakref
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -24,6 +25,7 @@ from app.models import (
     Batch,
     HailCount,
     LinkStat,
+    NetworkRecord,
     NodeStat,
     PlanRecord,
     ServiceState,
@@ -42,6 +44,10 @@ _STATE = select(
     ServiceState.assigned_revision,
     ServiceState.assigned_horizon,
 ).where(ServiceState.id == 1)
+_CURRENT_NETWORK = select(NetworkRecord.id).where(NetworkRecord.current)
+# Engine networks by record id, per network cache (one per service process and database):
+# records never change once written, so only the current record's id is read per request.
+_NETWORKS_BY_ID: weakref.WeakKeyDictionary[Any, dict[int, Network]] = weakref.WeakKeyDictionary()
 _EXISTING = select(Batch.digest, Batch.n_observations).where(
     Batch.vehicle_id == bindparam("b_vehicle"), Batch.seq == bindparam("b_seq")
 )
@@ -76,22 +82,18 @@ _MOVE = (
     )
 )
 _MOVE_XY = _MOVE.values(x=bindparam("b_x"), y=bindparam("b_y"))
-_LINKS = (
-    update(LinkStat)
-    .where(LinkStat.network_id == bindparam("b_net"), LinkStat.link_index == bindparam("b_i"))
-    .values(
-        pedestrians=LinkStat.pedestrians + bindparam("b_p"),
-        window_us=LinkStat.window_us + bindparam("b_w"),
-    )
+# Statistics rows are added to with the driver's own ``executemany`` (one prepared statement,
+# parameter rows as tuples): SQLAlchemy's per-row parameter processing would cost more than
+# the statements themselves.  Placeholders are filled in per driver paramstyle.
+_LINKS_SQL = (
+    f"UPDATE {LinkStat.__tablename__} SET pedestrians = pedestrians + {{p}}, "
+    "window_us = window_us + {p} WHERE network_id = {p} AND link_index = {p}"
 )
-_NODES = (
-    update(NodeStat)
-    .where(NodeStat.network_id == bindparam("b_net"), NodeStat.node_index == bindparam("b_i"))
-    .values(
-        customers=NodeStat.customers + bindparam("b_c"),
-        non_customers=NodeStat.non_customers + bindparam("b_n"),
-    )
+_NODES_SQL = (
+    f"UPDATE {NodeStat.__tablename__} SET customers = customers + {{p}}, "
+    "non_customers = non_customers + {p} WHERE network_id = {p} AND node_index = {p}"
 )
+_PLACEHOLDER = {"qmark": "?", "format": "%s", "pyformat": "%s"}
 _BATCH_COLUMNS = (
     "vehicle_id",
     "seq",
@@ -163,8 +165,14 @@ class SqlStore:
         return StateRow(float(row[0]), bool(row[1]), row[2], row[3], row[4], row[5])
 
     def current_network(self) -> tuple[int, Network]:
-        record, net = self._networks.current(self.session)
-        return record.id, net
+        known = _NETWORKS_BY_ID.setdefault(self._networks, {})
+        record_id = int(self._conn.execute(_CURRENT_NETWORK).scalar_one())
+        net = known.get(record_id)
+        if net is None:
+            record, net = self._networks.current(self.session)
+            record_id = record.id
+            known[record_id] = net
+        return record_id, net
 
     # -- the event log and statistics
 
@@ -177,33 +185,31 @@ class SqlStore:
         params = {f"b_{c}": values[c] for c in _BATCH_COLUMNS}
         return self._conn.execute(stmt, params).first() is not None
 
+    def _driver_sql(self, template: str) -> str:
+        paramstyle = self.session.get_bind().dialect.paramstyle
+        placeholder = _PLACEHOLDER.get(paramstyle)
+        if placeholder is None:
+            raise NotImplementedError(f"no placeholder for the paramstyle {paramstyle!r}")
+        return template.format(p=placeholder)
+
     def add_stats(self, network_id: int, delta: Delta) -> None:
         conn = self._conn
+        # Rows in index order: concurrent writers lock them in the same order (PostgreSQL).
         if delta.link_pedestrians or delta.link_window_us:
             links = sorted(set(delta.link_pedestrians) | set(delta.link_window_us))
-            conn.execute(
-                _LINKS,
+            conn.exec_driver_sql(
+                self._driver_sql(_LINKS_SQL),
                 [
-                    {
-                        "b_net": network_id,
-                        "b_i": i,
-                        "b_p": delta.link_pedestrians[i],
-                        "b_w": delta.link_window_us[i],
-                    }
+                    (delta.link_pedestrians[i], delta.link_window_us[i], network_id, i)
                     for i in links
                 ],
             )
         if delta.node_customers or delta.node_non_customers:
             nodes = sorted(set(delta.node_customers) | set(delta.node_non_customers))
-            conn.execute(
-                _NODES,
+            conn.exec_driver_sql(
+                self._driver_sql(_NODES_SQL),
                 [
-                    {
-                        "b_net": network_id,
-                        "b_i": i,
-                        "b_c": delta.node_customers[i],
-                        "b_n": delta.node_non_customers[i],
-                    }
+                    (delta.node_customers[i], delta.node_non_customers[i], network_id, i)
                     for i in nodes
                 ],
             )
