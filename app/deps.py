@@ -15,13 +15,14 @@ from typing import Annotated, TypeVar
 import anyio.to_thread
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy import bindparam, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.errors import Forbidden, NotFound, Unauthorized
 from app.models import Vehicle
 from app.runtime import Runtime
 from app.security import hash_token, token_matches
+from app.store.sql import vehicle_token_hash
 
 __all__ = [
     "AdminDep",
@@ -155,9 +156,6 @@ def _authenticate(
     raise Unauthorized("wrong vehicle token")
 
 
-_TOKEN_HASH = select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id"))
-
-
 def _vehicle_id(
     vehicle_id: str,
     session: Session,
@@ -167,7 +165,7 @@ def _vehicle_id(
     """The id of the path's vehicle if the token is its own (one indexed read), else the error
     of :func:`_authenticate`."""
     if credentials is not None and "\x00" not in vehicle_id:
-        stored = session.connection().execute(_TOKEN_HASH, {"b_id": vehicle_id}).scalar()
+        stored = vehicle_token_hash(session, vehicle_id)
         if stored is not None and token_matches(credentials.credentials, stored):
             return vehicle_id
     return _authenticate(vehicle_id, session, runtime, credentials).id

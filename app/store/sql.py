@@ -14,10 +14,22 @@ from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
-from sqlalchemy import CursorResult, bindparam, case, delete, func, insert, select, update
+from sqlalchemy import (
+    Connection,
+    CursorResult,
+    Dialect,
+    bindparam,
+    case,
+    delete,
+    func,
+    insert,
+    select,
+    update,
+)
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.sql.elements import ClauseElement
 
 from app.engine import Network
 from app.models import (
@@ -34,9 +46,63 @@ from app.models import (
 from app.observations.delta import Delta
 from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
 
-__all__ = ["SqlStore", "SqlStores"]
+__all__ = ["Precompiled", "SqlStore", "SqlStores", "vehicle_token_hash"]
 
-_STATE = select(
+
+class Precompiled:
+    """A Core statement compiled once per dialect and run as driver SQL.
+
+    The hot statements of ingest take only bound parameters, so their SQL never changes;
+    running the compiled text with :meth:`sqlalchemy.engine.Connection.exec_driver_sql` skips
+    SQLAlchemy's per-execution compilation-cache lookup and parameter processing (about half of
+    a statement's cost on SQLite) while keeping its error translation and connection events.
+    The parameter values must be what the driver takes as they are (numbers, strings, bools):
+    no bind processors run.
+
+    Parameters
+    ----------
+    statements
+        One statement for every dialect, or a statement per dialect name.
+    """
+
+    def __init__(self, statements: ClauseElement | dict[str, ClauseElement]) -> None:
+        self._statements = statements
+        self._compiled: dict[str, tuple[str, tuple[str, ...] | None, dict[str, Any]]] = {}
+
+    def _sql(self, dialect: Dialect) -> tuple[str, tuple[str, ...] | None, dict[str, Any]]:
+        entry = self._compiled.get(dialect.name)
+        if entry is None:
+            stmt = self._statements
+            if isinstance(stmt, dict):
+                if dialect.name not in stmt:
+                    raise ValueError(f"no statement for the dialect {dialect.name!r}")
+                stmt = stmt[dialect.name]
+            compiled: Any = stmt.compile(dialect=dialect)
+            fixed = {n: b.value for b, n in compiled.bind_names.items() if not b.required}
+            order = tuple(compiled.positiontup) if compiled.positional else None
+            entry = (compiled.string, order, fixed)
+            self._compiled[dialect.name] = entry
+        return entry
+
+    def _args(self, order: tuple[str, ...] | None, fixed: dict[str, Any], params: Any) -> Any:
+        values = {**fixed, **params} if fixed else params
+        try:
+            return values if order is None else tuple(values[name] for name in order)
+        except KeyError as missing:
+            raise ValueError(f"params: no value for the bound parameter {missing}") from None
+
+    def execute(self, conn: Connection, params: dict[str, Any] | None = None) -> Any:
+        """Run the statement on `conn` with `params` (by bind name); returns the result."""
+        sql, order, fixed = self._sql(conn.dialect)
+        return conn.exec_driver_sql(sql, self._args(order, fixed, params or {}))
+
+    def executemany(self, conn: Connection, rows: list[dict[str, Any]]) -> None:
+        """Run the statement once per parameter row, as one driver ``executemany``."""
+        sql, order, fixed = self._sql(conn.dialect)
+        conn.exec_driver_sql(sql, [self._args(order, fixed, row) for row in rows])
+
+
+_STATE_SELECT = select(
     ServiceState.clock,
     ServiceState.started,
     ServiceState.revision,
@@ -44,14 +110,21 @@ _STATE = select(
     ServiceState.assigned_revision,
     ServiceState.assigned_horizon,
 ).where(ServiceState.id == 1)
-_CURRENT_NETWORK = select(NetworkRecord.id).where(NetworkRecord.current)
+_STATE = Precompiled(_STATE_SELECT)
+# FOR NO KEY UPDATE, the lock the UPDATE takes anyway; a no-op on SQLite, whose writers are
+# serialized.
+_STATE_FOR_UPDATE = Precompiled(_STATE_SELECT.with_for_update(key_share=True))
+_CURRENT_NETWORK = Precompiled(select(NetworkRecord.id).where(NetworkRecord.current))
+_TOKEN_HASH = Precompiled(select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id")))
 # Engine networks by record id, per network cache (one per service process and database):
 # records never change once written, so only the current record's id is read per request.
 _NETWORKS_BY_ID: weakref.WeakKeyDictionary[Any, dict[int, Network]] = weakref.WeakKeyDictionary()
-_EXISTING = select(Batch.digest, Batch.n_observations).where(
-    Batch.vehicle_id == bindparam("b_vehicle"), Batch.seq == bindparam("b_seq")
+_EXISTING = Precompiled(
+    select(Batch.digest, Batch.n_observations).where(
+        Batch.vehicle_id == bindparam("b_vehicle"), Batch.seq == bindparam("b_seq")
+    )
 )
-_ADVANCE = (
+_ADVANCE = Precompiled(
     update(ServiceState)
     .where(ServiceState.id == 1)
     .values(
@@ -82,18 +155,24 @@ _MOVE = (
     )
 )
 _MOVE_XY = _MOVE.values(x=bindparam("b_x"), y=bindparam("b_y"))
-# Statistics rows are added to with the driver's own ``executemany`` (one prepared statement,
-# parameter rows as tuples): SQLAlchemy's per-row parameter processing would cost more than
-# the statements themselves.  Placeholders are filled in per driver paramstyle.
-_LINKS_SQL = (
-    f"UPDATE {LinkStat.__tablename__} SET pedestrians = pedestrians + {{p}}, "
-    "window_us = window_us + {p} WHERE network_id = {p} AND link_index = {p}"
+# Statistics rows are added to with one driver ``executemany``: SQLAlchemy's per-row parameter
+# processing would cost more than the statements themselves.
+_LINKS = Precompiled(
+    update(LinkStat)
+    .where(LinkStat.network_id == bindparam("b_net"), LinkStat.link_index == bindparam("b_i"))
+    .values(
+        pedestrians=LinkStat.pedestrians + bindparam("b_p"),
+        window_us=LinkStat.window_us + bindparam("b_w"),
+    )
 )
-_NODES_SQL = (
-    f"UPDATE {NodeStat.__tablename__} SET customers = customers + {{p}}, "
-    "non_customers = non_customers + {p} WHERE network_id = {p} AND node_index = {p}"
+_NODES = Precompiled(
+    update(NodeStat)
+    .where(NodeStat.network_id == bindparam("b_net"), NodeStat.node_index == bindparam("b_i"))
+    .values(
+        customers=NodeStat.customers + bindparam("b_c"),
+        non_customers=NodeStat.non_customers + bindparam("b_n"),
+    )
 )
-_PLACEHOLDER = {"qmark": "?", "format": "%s", "pyformat": "%s"}
 _BATCH_COLUMNS = (
     "vehicle_id",
     "seq",
@@ -103,14 +182,16 @@ _BATCH_COLUMNS = (
     "event_time",
     "n_observations",
 )
-_INSERT_BATCH = {
-    # Not ``rowcount`` afterwards: with RETURNING (implicit for the key) drivers report -1.
-    name: dialect.insert(Batch)
-    .values({c: bindparam(f"b_{c}") for c in _BATCH_COLUMNS})
-    .on_conflict_do_nothing()
-    .returning(Batch.id)
-    for name, dialect in (("postgresql", postgresql), ("sqlite", sqlite))
-}
+_INSERT_BATCH = Precompiled(
+    {
+        # Not ``rowcount`` afterwards: with RETURNING (implicit for the key) drivers report -1.
+        name: dialect.insert(Batch)
+        .values({c: bindparam(f"b_{c}") for c in _BATCH_COLUMNS})
+        .on_conflict_do_nothing()
+        .returning(Batch.id)
+        for name, dialect in (("postgresql", postgresql), ("sqlite", sqlite))
+    }
+)
 _ORDER_COLUMNS = (
     Assignment.vehicle_id,
     Assignment.horizon,
@@ -140,6 +221,12 @@ def _plan(p: PlanRecord) -> PlanRow:
     )
 
 
+def vehicle_token_hash(session: Session, vehicle_id: str) -> str | None:
+    """The stored token digest of a vehicle, or None if there is no such vehicle."""
+    value = _TOKEN_HASH.execute(session.connection(), {"b_id": vehicle_id}).scalar()
+    return None if value is None else str(value)
+
+
 class SqlStore:
     """:class:`app.store.Store` on `session`, whose transaction the caller owns."""
 
@@ -157,16 +244,13 @@ class SqlStore:
     # -- clock and network
 
     def state(self, *, for_update: bool = False) -> StateRow:
-        # FOR NO KEY UPDATE, the lock the UPDATE takes anyway; a no-op on SQLite, whose writers
-        # are serialized.
-        stmt = _STATE.with_for_update(key_share=True) if for_update else _STATE
-        row = self._conn.execute(stmt).first()
+        row = (_STATE_FOR_UPDATE if for_update else _STATE).execute(self._conn).first()
         assert row is not None, "service_state is created by the first migration's seed"
         return StateRow(float(row[0]), bool(row[1]), row[2], row[3], row[4], row[5])
 
     def current_network(self) -> tuple[int, Network]:
         known = _NETWORKS_BY_ID.setdefault(self._networks, {})
-        record_id = int(self._conn.execute(_CURRENT_NETWORK).scalar_one())
+        record_id = int(_CURRENT_NETWORK.execute(self._conn).scalar_one())
         net = known.get(record_id)
         if net is None:
             record, net = self._networks.current(self.session)
@@ -177,39 +261,41 @@ class SqlStore:
     # -- the event log and statistics
 
     def batch(self, vehicle_id: str, seq: int) -> tuple[str, int] | None:
-        row = self._conn.execute(_EXISTING, {"b_vehicle": vehicle_id, "b_seq": seq}).first()
+        row = _EXISTING.execute(self._conn, {"b_vehicle": vehicle_id, "b_seq": seq}).first()
         return None if row is None else (row[0], row[1])
 
     def log_batch(self, **values: Any) -> bool:
-        stmt = _INSERT_BATCH[self._dialect()]
         params = {f"b_{c}": values[c] for c in _BATCH_COLUMNS}
-        return self._conn.execute(stmt, params).first() is not None
-
-    def _driver_sql(self, template: str) -> str:
-        paramstyle = self.session.get_bind().dialect.paramstyle
-        placeholder = _PLACEHOLDER.get(paramstyle)
-        if placeholder is None:
-            raise NotImplementedError(f"no placeholder for the paramstyle {paramstyle!r}")
-        return template.format(p=placeholder)
+        return _INSERT_BATCH.execute(self._conn, params).first() is not None
 
     def add_stats(self, network_id: int, delta: Delta) -> None:
         conn = self._conn
         # Rows in index order: concurrent writers lock them in the same order (PostgreSQL).
         if delta.link_pedestrians or delta.link_window_us:
             links = sorted(set(delta.link_pedestrians) | set(delta.link_window_us))
-            conn.exec_driver_sql(
-                self._driver_sql(_LINKS_SQL),
+            _LINKS.executemany(
+                conn,
                 [
-                    (delta.link_pedestrians[i], delta.link_window_us[i], network_id, i)
+                    {
+                        "b_net": network_id,
+                        "b_i": i,
+                        "b_p": delta.link_pedestrians[i],
+                        "b_w": delta.link_window_us[i],
+                    }
                     for i in links
                 ],
             )
         if delta.node_customers or delta.node_non_customers:
             nodes = sorted(set(delta.node_customers) | set(delta.node_non_customers))
-            conn.exec_driver_sql(
-                self._driver_sql(_NODES_SQL),
+            _NODES.executemany(
+                conn,
                 [
-                    (delta.node_customers[i], delta.node_non_customers[i], network_id, i)
+                    {
+                        "b_net": network_id,
+                        "b_i": i,
+                        "b_c": delta.node_customers[i],
+                        "b_n": delta.node_non_customers[i],
+                    }
                     for i in nodes
                 ],
             )
@@ -226,7 +312,7 @@ class SqlStore:
 
     def advance(self, event_time: float, *, fleet_changed: bool) -> float:
         params = {"b_time": event_time, "b_fleet": 1 if fleet_changed else 0}
-        return float(self._conn.execute(_ADVANCE, params).scalar_one())
+        return float(_ADVANCE.execute(self._conn, params).scalar_one())
 
     def stats(self, network_id: int, net: Network) -> Stats:
         ped = np.zeros(net.n_links)
