@@ -161,16 +161,16 @@ _LINKS = Precompiled(
     update(LinkStat)
     .where(LinkStat.network_id == bindparam("b_net"), LinkStat.link_index == bindparam("b_i"))
     .values(
-        pedestrians=LinkStat.pedestrians + bindparam("b_p"),
-        window_us=LinkStat.window_us + bindparam("b_w"),
+        pedestrians=LinkStat.pedestrians + bindparam("b_1"),
+        window_us=LinkStat.window_us + bindparam("b_2"),
     )
 )
 _NODES = Precompiled(
     update(NodeStat)
     .where(NodeStat.network_id == bindparam("b_net"), NodeStat.node_index == bindparam("b_i"))
     .values(
-        customers=NodeStat.customers + bindparam("b_c"),
-        non_customers=NodeStat.non_customers + bindparam("b_n"),
+        customers=NodeStat.customers + bindparam("b_1"),
+        non_customers=NodeStat.non_customers + bindparam("b_2"),
     )
 )
 _BATCH_COLUMNS = (
@@ -270,35 +270,20 @@ class SqlStore:
 
     def add_stats(self, network_id: int, delta: Delta) -> None:
         conn = self._conn
-        # Rows in index order: concurrent writers lock them in the same order (PostgreSQL).
-        if delta.link_pedestrians or delta.link_window_us:
-            links = sorted(set(delta.link_pedestrians) | set(delta.link_window_us))
-            _LINKS.executemany(
-                conn,
-                [
-                    {
-                        "b_net": network_id,
-                        "b_i": i,
-                        "b_p": delta.link_pedestrians[i],
-                        "b_w": delta.link_window_us[i],
-                    }
-                    for i in links
-                ],
-            )
-        if delta.node_customers or delta.node_non_customers:
-            nodes = sorted(set(delta.node_customers) | set(delta.node_non_customers))
-            _NODES.executemany(
-                conn,
-                [
-                    {
-                        "b_net": network_id,
-                        "b_i": i,
-                        "b_c": delta.node_customers[i],
-                        "b_n": delta.node_non_customers[i],
-                    }
-                    for i in nodes
-                ],
-            )
+        for updates, first, second in (
+            (_LINKS, delta.link_pedestrians, delta.link_window_us),
+            (_NODES, delta.node_customers, delta.node_non_customers),
+        ):
+            # Rows in index order: concurrent writers lock them in the same order (PostgreSQL).
+            rows = sorted(set(first) | set(second))
+            if rows:
+                updates.executemany(
+                    conn,
+                    [
+                        {"b_net": network_id, "b_i": i, "b_1": first[i], "b_2": second[i]}
+                        for i in rows
+                    ],
+                )
         insert_ = postgresql.insert if self._dialect() == "postgresql" else sqlite.insert
         for (node, horizon), served in sorted(delta.hails.items()):
             stmt = insert_(HailCount).values(
