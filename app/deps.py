@@ -35,6 +35,7 @@ __all__ = [
     "VehicleReadDep",
     "WriteGateDep",
     "as_vehicle",
+    "runtime_of",
 ]
 
 T = TypeVar("T")
@@ -42,10 +43,15 @@ T = TypeVar("T")
 _bearer = HTTPBearer(auto_error=False)
 
 
-async def get_runtime(request: Request) -> Runtime:
-    """The service's runtime (on the event loop: it does no I/O)."""
+def runtime_of(request: Request) -> Runtime:
+    """The service's runtime, for operations that take the request rather than a dependency."""
     runtime: Runtime = request.app.state.runtime
     return runtime
+
+
+async def get_runtime(request: Request) -> Runtime:
+    """The service's runtime (on the event loop: it does no I/O)."""
+    return runtime_of(request)
 
 
 RuntimeDep = Annotated[Runtime, Depends(get_runtime)]

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request, Response
 from sqlalchemy.orm import Session
 
-from app.deps import CredentialsDep, RuntimeDep, as_vehicle
+from app.deps import CredentialsDep, as_vehicle, runtime_of
 from app.errors import (
     Conflict,
     Forbidden,
@@ -30,16 +30,20 @@ router = APIRouter(prefix="/v1/vehicles", tags=["observations"])
 async def post_observations(
     vehicle_id: str,
     body: BatchCreate,
-    runtime: RuntimeDep,
+    request: Request,
     credentials: CredentialsDep,
-) -> BatchAck:
+) -> Response:
     """Report a batch of observations (the vehicle's own token).
 
     Applied whole or not at all; a retry with the same `seq` and body is acknowledged again and
     counted once, the same `seq` with a different body is 409.
     """
+    # The hot path of the service: no runtime dependency to solve, and the acknowledgement is
+    # serialized once here (``response_model`` documents it) rather than validated again.
+    runtime = runtime_of(request)
 
     def work(session: Session, vid: str) -> BatchAck:
         return service.ingest(SqlStore(session, runtime.networks), runtime, vid, body)
 
-    return await as_vehicle(runtime, vehicle_id, credentials, work)
+    ack = await as_vehicle(runtime, vehicle_id, credentials, work)
+    return Response(ack.model_dump_json(), media_type="application/json")
