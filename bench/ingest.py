@@ -6,6 +6,9 @@ Figures, each printed with its target and its ratio:
   service process), measured by the same clients in the same run;
 * single-observation POSTs per second and their p50 / p99 latency (target: >= 0.5x healthz);
 * batches of 100 observations, in observations per second (target: >= 50,000 /s);
+* for each load, the CPU time per request of the server process (all its threads, from
+  ``/proc``) and of this client process: what the throughputs cost, less sensitive to the
+  machine's background load than the throughputs themselves;
 * plan computation at paper scale (33-node campus, 5 vehicles), read as ``compute_ms`` from
   ``GET /v1/plan`` after forcing new horizons by advancing event time (target: <= 20 ms).
 

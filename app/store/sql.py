@@ -249,7 +249,9 @@ class SqlStore:
         return StateRow(float(row[0]), bool(row[1]), row[2], row[3], row[4], row[5])
 
     def current_network(self) -> tuple[int, Network]:
-        known = _NETWORKS_BY_ID.setdefault(self._networks, {})
+        known = _NETWORKS_BY_ID.get(self._networks)
+        if known is None:
+            known = _NETWORKS_BY_ID[self._networks] = {}
         record_id = int(_CURRENT_NETWORK.execute(self._conn).scalar_one())
         net = known.get(record_id)
         if net is None:
