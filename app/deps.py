@@ -4,6 +4,8 @@ An operation that may write (or plan and assign, which writes) takes a turn at t
 write gate with :data:`WriteGateDep` before anything of it runs in the thread pool and keeps
 it until its transaction has ended; :data:`SessionDep` takes one itself.  Declare it before
 any dependency that reads the database, so that no connection is held while waiting.
+:func:`as_vehicle` does the same for a vehicle's write in one call: turn, token check, work
+and commit, with one worker-thread hop instead of one per dependency.
 """
 
 from __future__ import annotations
