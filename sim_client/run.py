@@ -116,13 +116,23 @@ def run_episode(
         if load:
             load_network(url, admin_token, sc.network_data, name=sc.name)
         transport = HttpTransport(url, admin_token=admin_token)
-        served = transport.plan()["planner"]
-        if served != name:
-            transport.close()
-            raise ValueError(
-                f"planner: the service at {url} plans with {served!r}, not {name!r} "
+        plan = transport.plan()
+        problem = None
+        if plan["planner"] != name:
+            problem = (
+                f"planner: the service at {url} plans with {plan['planner']!r}, not {name!r} "
                 "(set HAILFLEET_PLANNER there)"
             )
+        elif name == "chance_constrained" and plan["eta"] != eta:
+            problem = f"eta: the service at {url} plans with eta {plan['eta']}, not {eta}"
+        elif plan["horizon_start"] > 0:
+            problem = (
+                f"url: the service at {url} is already at event time {plan['horizon_start']:g} "
+                "s; an episode starts at 0, so give it a fresh database"
+            )
+        if problem is not None:
+            transport.close()
+            raise ValueError(problem)
     try:
         if speed is None:
             return world.run(transport, until=until)

@@ -215,7 +215,8 @@ class Dispatcher:
             for i, v in enumerate(placed):
                 o = orders.get(v.id)
                 if (
-                    o is not None
+                    v.state == "free"
+                    and o is not None
                     and o.kind == "route"
                     and o.horizon == horizon
                     and o.route

@@ -61,8 +61,9 @@ class Forecast:
     mean : ndarray, shape (N,)
         Expected customers over the horizon, ``a/(a+b) * alpha/beta * horizon``.
     cdf : ndarray, shape (N, K+1)
-        ``P(c_n <= k)`` for ``k = 0..K``; ``K`` is large enough that every row reaches
-        ``1 - 1e-9`` (or ``2**14``); no columns when made with ``with_cdf=False``.
+        ``P(c_n <= k)`` for ``k = 0..K``; ``K`` is large enough that every row reaches the
+        forecast's `mass` (default ``1 - 1e-9``; or ``K = 2**14``); no columns when made with
+        ``with_cdf=False``.
     """
 
     alpha: FloatArray

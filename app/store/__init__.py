@@ -29,6 +29,7 @@ __all__ = [
     "Stats",
     "Store",
     "Stores",
+    "TrueCounts",
     "VehicleRow",
 ]
 

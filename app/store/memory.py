@@ -171,6 +171,8 @@ class MemoryStore:
     # -- vehicles
 
     def add_vehicle(self, vehicle_id: str, name: str, token_hash: str) -> None:
+        if vehicle_id in self._t.vehicles:
+            raise ValueError(f"vehicle_id: {vehicle_id!r} is already registered")
         self._keep(self._t.vehicles, vehicle_id)
         self._t.vehicles[vehicle_id] = VehicleRow(vehicle_id, "free", None, None)
 

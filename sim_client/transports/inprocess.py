@@ -85,6 +85,10 @@ class InProcessTransport:
         if (planner == "oracle") != (true_counts is not None):
             raise ValueError("true_counts is required by, and only used by, planner='oracle'")
         configured: PlannerName = "expected_value" if planner == "oracle" else planner  # type: ignore[assignment]
+        fixed = {"planner", "eta", "horizon_s", "route_links", "database_url", "admin_token"}
+        clash = sorted(fixed & set(settings or {}))
+        if clash:
+            raise ValueError(f"settings: give {clash} as arguments, not in settings")
         self._settings = Settings(
             database_url="sqlite://",
             admin_token="in-process",

@@ -178,9 +178,12 @@ class PedestrianField:
                 insort(self.node_arrivals[origin[link]], t)
 
     def link_count(self, link: int, t0: float, t1: float) -> int:
-        """Pedestrians who entered `link` during the closed interval ``[t0, t1]``."""
+        """Pedestrians who entered `link` during the half-open interval ``(t0, t1]``.
+
+        Half-open like :meth:`node_count`, so back-to-back windows never share an entry.
+        """
         entries = self.link_entries[link]
-        return bisect_right(entries, t1) - bisect_left(entries, t0)
+        return bisect_right(entries, t1) - bisect_right(entries, t0)
 
     def node_count(self, node: int, t0: float, t1: float) -> int:
         """Non-customer arrivals at `node` during the half-open interval ``(t0, t1]``."""

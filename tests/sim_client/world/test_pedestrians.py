@@ -52,7 +52,7 @@ def test_counting_intervals() -> None:
     link = field.route_links[0][1]
     entries = field.link_entries[link]
     a, b = entries[3], entries[7]
-    assert field.link_count(link, a, b) == 5  # closed [a, b]
+    assert field.link_count(link, a, b) == 4  # half-open (a, b], like node_count
     node = field._link_origin[link]
     arrivals = field.node_arrivals[node]
     assert len(arrivals) >= 8
