@@ -71,7 +71,7 @@ def test_upgrade_downgrade_upgrade(empty_url: str) -> None:
     assert _tables(empty_url) == set()
     migrate.upgrade(empty_url)
     assert _tables(empty_url) == TABLES | {"alembic_version"}
-    assert _version(empty_url) == "0001"
+    assert _version(empty_url) == "0002"
     engine = create_engine(empty_url)
     with engine.connect() as conn:
         # The first migration seeds the one service-state row.
@@ -84,10 +84,10 @@ def test_upgrade_downgrade_upgrade(empty_url: str) -> None:
 
     migrate.upgrade(empty_url)
     assert _tables(empty_url) == TABLES | {"alembic_version"}
-    assert _version(empty_url) == "0001"
+    assert _version(empty_url) == "0002"
     # Upgrading a database at head is a no-op.
     migrate.upgrade(empty_url)
-    assert _version(empty_url) == "0001"
+    assert _version(empty_url) == "0002"
 
 
 def test_migrated_schema_matches_the_models(empty_url: str) -> None:
@@ -107,3 +107,17 @@ def test_the_cli_migrates(empty_url: str, monkeypatch: pytest.MonkeyPatch) -> No
     with engine.connect() as conn:
         assert conn.execute(text("SELECT count(*) FROM alembic_version")).scalar_one() == 0
     engine.dispose()
+
+
+def test_the_second_migration_goes_down_to_the_first_and_back(empty_url: str) -> None:
+    migrate.upgrade(empty_url)
+    migrate.downgrade(empty_url, "0001")
+    assert _version(empty_url) == "0001"
+    engine = create_engine(empty_url)
+    with engine.connect() as conn:
+        columns = {c["name"] for c in inspect(conn).get_columns("vehicles")}
+    engine.dispose()
+    assert "last_link" not in columns
+    migrate.upgrade(empty_url)
+    assert _version(empty_url) == "0002"
+    assert _schema_differences(empty_url) == []

@@ -15,6 +15,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from app.dispatching.routes import route_ahead, route_done
 from app.dispatching.schemas import (
     AssignmentPublic,
     ForecastPublic,
@@ -39,7 +40,8 @@ from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
 
 __all__ = ["Dispatcher", "beliefs_of"]
 
-_WAIT_TIMEOUT_S = 60.0
+# A claim older than this (wall-clock seconds) is taken to be a dead worker's.
+_TAKEOVER_S = 10.0
 
 
 def beliefs_of(settings: Settings, stats: Stats) -> Beliefs:
@@ -51,14 +53,6 @@ def beliefs_of(settings: Settings, stats: Stats) -> Beliefs:
         node_a=s.prior_fraction_a + stats.customers,
         node_b=s.prior_fraction_b + stats.non_customers,
     )
-
-
-def _ahead(net: Network, route: tuple[int, ...], node: int) -> tuple[int, ...]:
-    """The links of `route` still ahead of a vehicle reporting from `node`."""
-    for j in range(len(route) - 1, -1, -1):
-        if int(net.link_destination[route[j]]) == node:
-            return route[j + 1 :]
-    return route
 
 
 class Dispatcher:
@@ -88,7 +82,6 @@ class Dispatcher:
 
     def ensure_plan(self) -> tuple[PlanRow, int, Network, int]:
         """The current horizon's plan, computing it if nobody has."""
-        deadline = time.monotonic() + _WAIT_TIMEOUT_S
         while True:
             with self.stores.read() as store:
                 network_id, net = store.current_network()
@@ -105,7 +98,7 @@ class Dispatcher:
                 # plan the horizon again for the larger fleet.  Vehicles coming back from
                 # serving do not count: they refill slots, as in the paper.
                 with self.stores.write() as store:
-                    reclaimed = store.reclaim_plan(plan.id, plan.n_vehicles)
+                    reclaimed = store.reclaim_plan(plan.id, plan.n_vehicles, now=time.time())
                 if reclaimed:
                     self._compute_claimed(network_id, net, horizon)
                 continue
@@ -116,13 +109,18 @@ class Dispatcher:
                         horizon,
                         self.planner,
                         self.ctx.settings.eta if self.planner == "chance_constrained" else None,
+                        now=time.time(),
                     )
                 if claimed:
                     self._compute_claimed(network_id, net, horizon)
                     continue
-            elif time.monotonic() > deadline:
-                # The claimer died mid-computation: take over.
-                self._compute(network_id, net, horizon)
+            elif plan.claimed_at is None or time.time() - plan.claimed_at > _TAKEOVER_S:
+                # The claimer died mid-computation (a plan takes well under a second): take
+                # the claim over, unless another worker just did.
+                with self.stores.write() as store:
+                    taken = store.take_over_plan(plan.id, plan.claimed_at, now=time.time())
+                if taken:
+                    self._compute_claimed(network_id, net, horizon)
                 continue
             time.sleep(0.01)
 
@@ -219,11 +217,11 @@ class Dispatcher:
                     and o is not None
                     and o.kind == "route"
                     and o.horizon == horizon
-                    and o.route
-                    and int(net.link_destination[o.route[-1]]) != v.node_index
+                    and not route_done(o.route, v.node_index, v.last_link, net.link_destination)
                 ):
                     kept[i] = o.route
-                    np.add.at(busy, list(_ahead(net, o.route, int(nodes[i]))), 1.0)
+                    ahead = route_ahead(o.route, int(nodes[i]), v.last_link, net.link_destination)
+                    np.add.at(busy, list(ahead), 1.0)
         result = (
             assign_vehicles(
                 net,

@@ -98,6 +98,9 @@ class Vehicle(Base):
     x: Mapped[float | None] = mapped_column(Float, nullable=True)
     y: Mapped[float | None] = mapped_column(Float, nullable=True)
     state_time: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # The link it drove into `node_index`, as its latest report said: tells when a route that
+    # passes its last node earlier is really done.
+    last_link: Mapped[int | None] = mapped_column(Integer, nullable=True)
     revision: Mapped[int] = mapped_column(BigInteger, default=0)
 
 
@@ -149,6 +152,9 @@ class PlanRecord(Base):
     compute_ms: Mapped[float] = mapped_column(Float, default=0.0)
     # Vehicles with a position when the plan was made: more appearing later triggers a replan.
     n_vehicles: Mapped[int] = mapped_column(Integer, default=0)
+    # Wall-clock time (epoch s) of the claim: a claim left "computing" by a worker that died is
+    # taken over after a while.
+    claimed_at: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class Assignment(Base):

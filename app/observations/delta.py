@@ -29,6 +29,9 @@ class Delta:
     # The vehicle's latest reported state: (time, order, node index, "free" | "serving", x, y).
     state: tuple[float, int, int, str, float | None, float | None] | None = None
     observations: int = 0
+    # Every link count's (time, position in the batch, link index): which link a vehicle drove
+    # last, to tell when it has finished its route.
+    link_times: list[tuple[float, int, int]] = field(default_factory=list)
 
 
 # Field names of bad items are only formatted when an item is bad: the valid path of a large
@@ -68,6 +71,7 @@ def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
         _time(lc.time, event_time, "link_counts", i)
         d.link_pedestrians[link] += lc.pedestrians
         d.link_window_us[link] += max(1, round(lc.window_s * 1e6))
+        d.link_times.append((lc.time, i, link))
     for i, no in enumerate(batch.node_observations):
         node = _node(net, no.node, "node_observations", i)
         _time(no.time, event_time, "node_observations", i)

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import numpy.typing as npt
 
+from app.dispatching.routes import route_done
 from app.errors import Conflict, Invalid, TooLarge
 from app.observations.delta import Delta, resolve
 from app.observations.schemas import BatchAck, BatchCreate
@@ -96,26 +97,37 @@ def _again(store: Store, existing: tuple[str, int], digest: str, batch: BatchCre
 
 def fleet_changed(
     old: VehicleRow,
-    state: str,
-    node: int,
+    new: VehicleRow,
     order: OrderRow | None,
     link_destination: npt.NDArray[np.intp],
 ) -> bool:
-    """Whether moving a vehicle from `old` to (`state`, `node`) can change any assignment.
+    """Whether moving a vehicle from `old` to `new` can change any assignment.
 
     Assignments depend on which vehicles are free, where the unplaced ones appear, and which
-    explorers have finished their routes; an explorer still on its route or a vehicle driving
-    to (or waiting at) its slot keeps its order wherever it reports from.
+    explorers have finished their routes; an explorer still on its route, a vehicle driving to
+    (or waiting at) its slot, or one carrying a customer keeps its order wherever it reports
+    from.
     """
-    if old.state != state or old.node_index is None:
+    if old.state != new.state or old.node_index is None:
         return True
-    if old.node_index == node:
+    if new.state != "free" or old.node_index == new.node_index:
         return False
     if order is None or order.kind not in ("route", "wait"):
         return True
     if order.kind == "route":
-        return not order.route or int(link_destination[order.route[-1]]) == node
+        return route_done(order.route, new.node_index, new.last_link, link_destination)
     return False
+
+
+def _last_link(
+    delta: Delta, node: int, old: VehicleRow, link_destination: npt.NDArray[np.intp]
+) -> int | None:
+    """The link the vehicle drove into `node`: its latest link count ending there, else the
+    one it had if it has not moved, else unknown."""
+    into = [(t, i, link) for t, i, link in delta.link_times if int(link_destination[link]) == node]
+    if into:
+        return max(into)[2]
+    return old.last_link if old.node_index == node else None
 
 
 def _apply_state(
@@ -134,5 +146,10 @@ def _apply_state(
     assert old is not None, "the vehicle was authenticated"
     if old.state_time is not None and old.state_time > time:
         return False
-    store.move_vehicle(vehicle_id, state=new_state, node_index=node, time=time, x=x, y=y)
-    return fleet_changed(old, new_state, node, store.order(vehicle_id), link_destination)
+    new = VehicleRow(
+        vehicle_id, new_state, node, time, _last_link(delta, node, old, link_destination)
+    )
+    store.move_vehicle(
+        vehicle_id, state=new_state, node_index=node, time=time, x=x, y=y, last_link=new.last_link
+    )
+    return fleet_changed(old, new, store.order(vehicle_id), link_destination)

@@ -42,6 +42,7 @@ class VehicleRow:
     state: str
     node_index: int | None
     state_time: float | None
+    last_link: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,6 +71,7 @@ class PlanRow:
     objective: float
     compute_ms: float
     n_vehicles: int
+    claimed_at: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,6 +149,7 @@ class Store(Protocol):
         time: float,
         x: float | None,
         y: float | None,
+        last_link: int | None = None,
     ) -> None: ...
     def vehicles(self) -> list[VehicleRow]:
         """Every vehicle, ordered by id."""
@@ -170,11 +173,17 @@ class Store(Protocol):
 
     # -- plans
     def plan(self, network_id: int, horizon: int) -> PlanRow | None: ...
-    def claim_plan(self, network_id: int, horizon: int, planner: str, eta: float | None) -> bool:
-        """Create the horizon's plan row as "computing"; False if it exists."""
+    def claim_plan(
+        self, network_id: int, horizon: int, planner: str, eta: float | None, *, now: float
+    ) -> bool:
+        """Create the horizon's plan row as "computing", claimed at `now`; False if it exists."""
         ...
 
-    def reclaim_plan(self, plan_id: int, n_vehicles: int) -> bool:
+    def take_over_plan(self, plan_id: int, claimed_at: float | None, *, now: float) -> bool:
+        """Claim a "computing" plan whose claim is still the one of `claimed_at`; else False."""
+        ...
+
+    def reclaim_plan(self, plan_id: int, n_vehicles: int, *, now: float) -> bool:
         """Set a done plan made with `n_vehicles` placed back to "computing"; else False."""
         ...
 

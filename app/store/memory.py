@@ -193,9 +193,10 @@ class MemoryStore:
         time: float,
         x: float | None,
         y: float | None,
+        last_link: int | None = None,
     ) -> None:
         self._keep(self._t.vehicles, vehicle_id)
-        self._t.vehicles[vehicle_id] = VehicleRow(vehicle_id, state, node_index, time)
+        self._t.vehicles[vehicle_id] = VehicleRow(vehicle_id, state, node_index, time, last_link)
         if x is not None and y is not None:
             self._keep(self._t.positions, vehicle_id)
             self._t.positions[vehicle_id] = (x, y)
@@ -235,23 +236,33 @@ class MemoryStore:
     def plan(self, network_id: int, horizon: int) -> PlanRow | None:
         return self._t.plans.get(horizon)
 
-    def claim_plan(self, network_id: int, horizon: int, planner: str, eta: float | None) -> bool:
+    def claim_plan(
+        self, network_id: int, horizon: int, planner: str, eta: float | None, *, now: float
+    ) -> bool:
         t = self._t
         if horizon in t.plans:
             return False
         self._keep(t.plans, horizon)
         self._keep_scalars()
         t.plans[horizon] = PlanRow(
-            t.next_plan_id, network_id, horizon, "computing", planner, eta, (), 0.0, 0.0, 0
+            t.next_plan_id, network_id, horizon, "computing", planner, eta, (), 0.0, 0.0, 0, now
         )
         t.next_plan_id += 1
         return True
 
-    def reclaim_plan(self, plan_id: int, n_vehicles: int) -> bool:
+    def take_over_plan(self, plan_id: int, claimed_at: float | None, *, now: float) -> bool:
+        for h, p in self._t.plans.items():
+            if p.id == plan_id and p.status == "computing" and p.claimed_at == claimed_at:
+                self._keep(self._t.plans, h)
+                self._t.plans[h] = replace(p, claimed_at=now)
+                return True
+        return False
+
+    def reclaim_plan(self, plan_id: int, n_vehicles: int, *, now: float) -> bool:
         for h, p in self._t.plans.items():
             if p.id == plan_id and p.status == "done" and p.n_vehicles == n_vehicles:
                 self._keep(self._t.plans, h)
-                self._t.plans[h] = replace(p, status="computing")
+                self._t.plans[h] = replace(p, status="computing", claimed_at=now)
                 return True
         return False
 

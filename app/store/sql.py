@@ -143,7 +143,9 @@ _BUMP_FLEET = (
     .where(ServiceState.id == 1)
     .values(fleet_revision=ServiceState.fleet_revision + 1, revision=ServiceState.revision + 1)
 )
-_VEHICLE = select(Vehicle.id, Vehicle.state, Vehicle.node_index, Vehicle.state_time)
+_VEHICLE = select(
+    Vehicle.id, Vehicle.state, Vehicle.node_index, Vehicle.state_time, Vehicle.last_link
+)
 _MOVE = (
     update(Vehicle)
     .where(Vehicle.id == bindparam("b_id"))
@@ -151,6 +153,7 @@ _MOVE = (
         state=bindparam("b_state"),
         node_index=bindparam("b_node"),
         state_time=bindparam("b_time"),
+        last_link=bindparam("b_link"),
         revision=Vehicle.revision + 1,
     )
 )
@@ -218,6 +221,7 @@ def _plan(p: PlanRecord) -> PlanRow:
         objective=p.objective,
         compute_ms=p.compute_ms,
         n_vehicles=p.n_vehicles,
+        claimed_at=p.claimed_at,
     )
 
 
@@ -340,7 +344,7 @@ class SqlStore:
             # A no-op on SQLite, whose writers are serialized.
             stmt = stmt.with_for_update(key_share=True)
         row = self._conn.execute(stmt).first()
-        return None if row is None else VehicleRow(row[0], row[1], row[2], row[3])
+        return None if row is None else VehicleRow(*row)
 
     def move_vehicle(
         self,
@@ -351,12 +355,14 @@ class SqlStore:
         time: float,
         x: float | None,
         y: float | None,
+        last_link: int | None = None,
     ) -> None:
         params: dict[str, Any] = {
             "b_id": vehicle_id,
             "b_time": time,
             "b_state": state,
             "b_node": node_index,
+            "b_link": last_link,
         }
         if x is not None and y is not None:
             params.update(b_x=x, b_y=y)
@@ -434,7 +440,9 @@ class SqlStore:
         ).first()
         return None if record is None else _plan(record)
 
-    def claim_plan(self, network_id: int, horizon: int, planner: str, eta: float | None) -> bool:
+    def claim_plan(
+        self, network_id: int, horizon: int, planner: str, eta: float | None, *, now: float
+    ) -> bool:
         try:
             with self.session.begin_nested():
                 self.session.add(
@@ -444,13 +452,27 @@ class SqlStore:
                         status="computing",
                         planner=planner,
                         eta=eta,
+                        claimed_at=now,
                     )
                 )
         except IntegrityError:
             return False
         return True
 
-    def reclaim_plan(self, plan_id: int, n_vehicles: int) -> bool:
+    def take_over_plan(self, plan_id: int, claimed_at: float | None, *, now: float) -> bool:
+        claim = (
+            PlanRecord.claimed_at.is_(None)
+            if claimed_at is None
+            else PlanRecord.claimed_at == claimed_at
+        )
+        result: CursorResult[Any] = self._conn.execute(
+            update(PlanRecord)
+            .where(PlanRecord.id == plan_id, PlanRecord.status == "computing", claim)
+            .values(claimed_at=now)
+        )
+        return bool(result.rowcount)
+
+    def reclaim_plan(self, plan_id: int, n_vehicles: int, *, now: float) -> bool:
         result: CursorResult[Any] = self._conn.execute(
             update(PlanRecord)
             .where(
@@ -458,7 +480,7 @@ class SqlStore:
                 PlanRecord.status == "done",
                 PlanRecord.n_vehicles == n_vehicles,
             )
-            .values(status="computing")
+            .values(status="computing", claimed_at=now)
         )
         return bool(result.rowcount)
 

@@ -65,3 +65,20 @@ def test_an_explorer_keeps_its_route_until_it_is_driven(database_url: str) -> No
         assert new["version"] == first["version"] + 1
         origin = {link["id"]: link["origin"] for link in net["links"]}
         assert new["kind"] == "route" and origin[new["route"][0]] == end
+
+
+def test_a_claim_left_by_a_dead_worker_is_taken_over(client: TestClient) -> None:
+    import time
+
+    runtime = client.app.state.runtime  # type: ignore[attr-defined]
+    with runtime.stores.write() as store:
+        network_id, _net = store.current_network()
+        assert store.claim_plan(network_id, 0, "chance_constrained", 0.9, now=time.time() - 60)
+    start = time.monotonic()
+    plan = client.get("/v1/plan").json()
+    assert plan["horizon"] == 0 and plan["planner"] == "chance_constrained"
+    assert time.monotonic() - start < 30  # a hang detector: the old code waited 60 s
+    with runtime.stores.read() as store:
+        row = store.plan(network_id, 0)
+        assert row is not None and row.status == "done"
+        assert row.claimed_at is not None and row.claimed_at > time.time() - 30

@@ -7,6 +7,7 @@ write transaction that raises leaves the in-memory tables as they were.
 
 from __future__ import annotations
 
+import dataclasses
 import random
 from typing import Any
 
@@ -119,18 +120,12 @@ def test_memory_store_answers_as_the_sql_store(database_url: str, planner: str) 
 
 
 def _tables(stores: MemoryStores) -> Any:
+    """Every table and counter, copied."""
     t = stores._tables
-    return (
-        t.clock,
-        t.revision,
-        t.fleet_revision,
-        dict(t.batches),
-        dict(t.pedestrians),
-        dict(t.customers),
-        dict(t.vehicles),
-        dict(t.orders),
-        dict(t.plans),
-    )
+    return {
+        f.name: (dict(v) if isinstance(v := getattr(t, f.name), dict) else v)
+        for f in dataclasses.fields(t)
+    }
 
 
 def test_a_failed_write_changes_nothing() -> None:
