@@ -34,6 +34,7 @@ class _Claim:
     text: str
     holds: bool | None
     detail: str
+    resolved: bool = True
 
 
 def _f(x: Any, digits: int = 3) -> str:
@@ -49,6 +50,8 @@ def _ms(stat: Mapping[str, Any]) -> str:
 
 
 def _verdict(claim: _Claim) -> str:
+    if claim.holds is True and not claim.resolved:
+        return "same direction, not resolved"
     return {True: "agrees", False: "**DIFFERS**", None: "not measurable"}[claim.holds]
 
 
@@ -117,11 +120,13 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
         what = "served" if metric == "served_fraction" else "max cost"
         text = f"{what} vs {_NAMES[other]}"
         verb = "serves more customers" if paper > 0 else "has a lower maximum cost"
+        unresolved = "not resolved" in _noise(p)
         claim = _Claim(
             f"chance-constrained (eta {eta:g}) {verb} than {_NAMES[other]}",
             holds,
             f"{_pct(rel)} (paper {_pct(paper)})"
-            + ("; within noise, not resolved" if "not resolved" in _noise(p) else ""),
+            + ("; within noise, not resolved" if unresolved else ""),
+            resolved=not unresolved,
         )
         claims.append(claim)
         lines.append(f"| {text} | {_pct(paper)} | {_pct(rel)} | {_noise(p)} | {_verdict(claim)} |")
@@ -284,7 +289,13 @@ def _where_vehicles_waited(results: Mapping[str, Any]) -> list[str]:
     ]
 
 
-def write_report(results: Mapping[str, Any], path: Path, *, figures: Sequence[str] = ()) -> Path:
+def write_report(
+    results: Mapping[str, Any],
+    path: Path,
+    *,
+    figures: Sequence[str] = (),
+    notes: str | None = None,
+) -> Path:
     """Write ``report.md`` for a ``results.json`` document.
 
     Parameters
@@ -296,6 +307,9 @@ def write_report(results: Mapping[str, Any], path: Path, *, figures: Sequence[st
         File to write.
     figures : sequence of str, optional
         Figure file names (relative to the report) to embed.
+    notes : str, optional
+        Markdown appended under "Investigation": what a person found looking into the
+        results (the numbers above stay generated).
 
     Returns
     -------
@@ -342,7 +356,7 @@ def write_report(results: Mapping[str, Any], path: Path, *, figures: Sequence[st
     lines.append("| --- | --- | --- |")
     lines += [f"| {c.text} | {c.detail} | {_verdict(c)} |" for c in claims]
     lines += ["", "## Differences from the paper", ""]
-    differ = [c for c in claims if c.holds is False]
+    differ = [c for c in claims if c.holds is False or not c.resolved]
     if differ:
         lines.append(
             "This reproduction does NOT rank the planners as the paper does on the following "
@@ -354,5 +368,7 @@ def write_report(results: Mapping[str, Any], path: Path, *, figures: Sequence[st
     else:
         lines.append("None: every ranking checked above matches the paper.")
     lines.append("")
+    if notes:
+        lines += ["## Investigation", "", notes.strip(), ""]
     path.write_text("\n".join(lines))
     return path

@@ -565,7 +565,9 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def write_outputs(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) -> list[Path]:
+def write_outputs(
+    results: Mapping[str, Any], out_dir: str | os.PathLike[str], *, notes: str | None = None
+) -> list[Path]:
     """Write ``results.json``, the figures and ``report.md`` into `out_dir`.
 
     Parameters
@@ -574,6 +576,8 @@ def write_outputs(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) -
         As :func:`run_paper` returns.
     out_dir : path
         Created if missing.
+    notes : str, optional
+        Markdown for the report's "Investigation" section.
 
     Returns
     -------
@@ -594,7 +598,7 @@ def write_outputs(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) -
     path = out / "results.json"
     path.write_text(json.dumps(clean, indent=1, allow_nan=False) + "\n")
     figures = write_figures(clean, out)
-    report = write_report(clean, out / "report.md", figures=[f.name for f in figures])
+    report = write_report(clean, out / "report.md", figures=[f.name for f in figures], notes=notes)
     return [path, *figures, report]
 
 
@@ -622,7 +626,16 @@ def _cli(args: argparse.Namespace) -> int:
     results = run_paper(
         config, n_jobs=jobs, backend=args.backend, scheduler=args.scheduler, progress=True
     )
-    for path in write_outputs(results, args.out):
+    notes = Path(args.notes).read_text() if args.notes else None
+    for path in write_outputs(results, args.out, notes=notes):
+        print(path, file=sys.stderr)
+    return 0
+
+
+def _report_cli(args: argparse.Namespace) -> int:
+    results = json.loads((Path(args.dir) / "results.json").read_text())
+    notes = Path(args.notes).read_text() if args.notes else None
+    for path in write_outputs(results, args.dir, notes=notes):
         print(path, file=sys.stderr)
     return 0
 
@@ -666,4 +679,11 @@ def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         action="store_true",
         help="what-if: waiting vehicles also count pedestrians entering each outgoing link",
     )
+    paper.add_argument("--notes", default=None, help="markdown file for the report's Investigation")
     paper.set_defaults(func=_cli)
+    again = exp_sub.add_parser(
+        "report", help="write the figures and report.md again from DIR/results.json"
+    )
+    again.add_argument("dir", help="an experiment paper output directory")
+    again.add_argument("--notes", default=None, help="markdown file for the report's Investigation")
+    again.set_defaults(func=_report_cli)

@@ -61,3 +61,17 @@ def test_bad_arguments_exit_2(
     assert status == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "results.json").exists()
+
+
+def test_report_is_written_again_with_notes(tmp_path: Path) -> None:
+    out = tmp_path / "pc"
+    args = ("--experiments", "planner_comparison", "--samples", "20", "--seed", "2")
+    assert main(["experiment", "paper", "--out", str(out), *args]) == 0
+    before = (out / "report.md").read_text()
+    assert "## Investigation" not in before
+    notes = tmp_path / "notes.md"
+    notes.write_text("The planners were *looked at*.\n")
+    assert main(["experiment", "report", str(out), "--notes", str(notes)]) == 0
+    after = (out / "report.md").read_text()
+    assert after.startswith(before.rstrip("\n"))
+    assert after.rstrip().endswith("## Investigation\n\nThe planners were *looked at*.")
