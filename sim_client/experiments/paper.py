@@ -368,7 +368,7 @@ def _run_episodes(
     if backend == "dask":
         from dask.distributed import Client
 
-        client = Client(scheduler)  # type: ignore[no-untyped-call]
+        client = Client(scheduler)  # type: ignore[no-untyped-call,unused-ignore]
     out: list[Mapping[str, Any]] = []
     try:
         with (
@@ -384,7 +384,7 @@ def _run_episodes(
                 bar.advance(task)
     finally:
         if client is not None:
-            client.close()  # type: ignore[no-untyped-call]
+            client.close()  # type: ignore[no-untyped-call,unused-ignore]
     return out
 
 
