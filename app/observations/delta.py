@@ -66,16 +66,32 @@ def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
     """The statistics increments of `batch` on `net`, or `Invalid` naming the bad field."""
     d = Delta()
     event_time = batch.event_time
+    # The two large parts, link counts and node observations, are resolved in plain loops
+    # over local names: they are most of a batch, and a call per item would double their cost.
+    link_index = net.link_index
+    pedestrians, window_us, link_times = d.link_pedestrians, d.link_window_us, d.link_times
     for i, lc in enumerate(batch.link_counts):
-        link = _link(net, lc.link, i)
-        _time(lc.time, event_time, "link_counts", i)
-        d.link_pedestrians[link] += lc.pedestrians
-        d.link_window_us[link] += max(1, round(lc.window_s * 1e6))
-        d.link_times.append((lc.time, i, link))
+        try:
+            link = link_index(lc.link)
+        except ValueError:
+            _link(net, lc.link, i)
+            raise
+        if lc.time > event_time:
+            _time(lc.time, event_time, "link_counts", i)
+        pedestrians[link] += lc.pedestrians
+        window_us[link] += max(1, round(lc.window_s * 1e6))
+        link_times.append((lc.time, i, link))
+    node_index = net.node_index
+    non_customers = d.node_non_customers
     for i, no in enumerate(batch.node_observations):
-        node = _node(net, no.node, "node_observations", i)
-        _time(no.time, event_time, "node_observations", i)
-        d.node_non_customers[node] += no.non_customers
+        try:
+            node = node_index(no.node)
+        except ValueError:
+            _node(net, no.node, "node_observations", i)
+            raise
+        if no.time > event_time:
+            _time(no.time, event_time, "node_observations", i)
+        non_customers[node] += no.non_customers
     events: list[tuple[float, int, int, str, float | None, float | None]] = []
     for i, pu in enumerate(batch.pickups):
         node = _node(net, pu.node, "pickups", i)

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import json
 import weakref
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -27,7 +28,7 @@ from sqlalchemy import (
     update,
 )
 from sqlalchemy.dialects import postgresql, sqlite
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import DBAPIError, IntegrityError, MultipleResultsFound, NoResultFound
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.sql.elements import ClauseElement
 
@@ -46,18 +47,19 @@ from app.models import (
 from app.observations.delta import Delta
 from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
 
-__all__ = ["Precompiled", "SqlStore", "SqlStores", "vehicle_token_hash"]
+__all__ = ["Precompiled", "Rows", "SqlStore", "SqlStores", "vehicle_token_hash"]
 
 
 class Precompiled:
     """A Core statement compiled once per dialect and run as driver SQL.
 
     The hot statements of ingest take only bound parameters, so their SQL never changes;
-    running the compiled text with :meth:`sqlalchemy.engine.Connection.exec_driver_sql` skips
-    SQLAlchemy's per-execution compilation-cache lookup and parameter processing (about half of
-    a statement's cost on SQLite) while keeping its error translation and connection events.
-    The parameter values must be what the driver takes as they are (numbers, strings, bools):
-    no bind processors run.
+    running the compiled text on the DB-API cursor of the connection, in its transaction, skips
+    SQLAlchemy's compilation-cache lookup, parameter processing and execution context (about
+    three quarters of a statement's cost on SQLite) while keeping its error translation and
+    disconnect handling.  Cursor execution events do not fire for these statements.  The
+    parameter values must be what the driver takes as they are (numbers, strings, bools): no
+    bind processors run.
 
     Parameters
     ----------
@@ -91,15 +93,105 @@ class Precompiled:
         except KeyError as missing:
             raise ValueError(f"params: no value for the bound parameter {missing}") from None
 
-    def execute(self, conn: Connection, params: dict[str, Any] | None = None) -> Any:
-        """Run the statement on `conn` with `params` (by bind name); returns the result."""
+    def execute(self, conn: Connection, params: dict[str, Any] | None = None) -> Rows:
+        """Run the statement on `conn` with `params` (by bind name); returns its rows."""
         sql, order, fixed = self._sql(conn.dialect)
-        return conn.exec_driver_sql(sql, self._args(order, fixed, params or {}))
+        return _run(conn, sql, self._args(order, fixed, params or {}), many=False)
 
     def executemany(self, conn: Connection, rows: list[dict[str, Any]]) -> None:
         """Run the statement once per parameter row, as one driver ``executemany``."""
         sql, order, fixed = self._sql(conn.dialect)
-        conn.exec_driver_sql(sql, [self._args(order, fixed, row) for row in rows])
+        _run(conn, sql, [self._args(order, fixed, row) for row in rows], many=True)
+
+    def executemany_columns(
+        self, conn: Connection, columns: dict[str, list[Any]], **constants: Any
+    ) -> None:
+        """:meth:`executemany` with the rows given as columns (equal lengths) and `constants`
+        for the parameters that are the same in every row: no dictionary per row."""
+        sql, order, fixed = self._sql(conn.dialect)
+        values = {**fixed, **constants}
+        names = tuple(order) if order is not None else (*values, *columns)
+        try:
+            series = [columns[n] if n in columns else repeat(values[n]) for n in names]
+        except KeyError as missing:
+            raise ValueError(f"columns: no value for the bound parameter {missing}") from None
+        rows = zip(*series, strict=False)
+        _run(
+            conn,
+            sql,
+            list(rows) if order is not None else [dict(zip(names, r, strict=True)) for r in rows],
+            many=True,
+        )
+
+
+class Rows:
+    """The rows a :class:`Precompiled` statement returned (all fetched)."""
+
+    __slots__ = ("_rows",)
+
+    def __init__(self, rows: Sequence[Any]) -> None:
+        self._rows = rows
+
+    def all(self) -> list[Any]:
+        """Every row."""
+        return list(self._rows)
+
+    def first(self) -> Any:
+        """The first row, or None."""
+        return self._rows[0] if self._rows else None
+
+    def one(self) -> Any:
+        """The only row; :class:`sqlalchemy.exc.NoResultFound` or
+        :class:`sqlalchemy.exc.MultipleResultsFound` otherwise."""
+        if len(self._rows) != 1:
+            if not self._rows:
+                raise NoResultFound("no row was found when one was required")
+            raise MultipleResultsFound("multiple rows were found when one was required")
+        return self._rows[0]
+
+    def scalar(self) -> Any:
+        """The first column of the first row, or None."""
+        return self._rows[0][0] if self._rows else None
+
+    def scalar_one(self) -> Any:
+        """The first column of the only row."""
+        return self.one()[0]
+
+
+def _run(conn: Connection, sql: str, args: Any, *, many: bool) -> Rows:
+    """`sql` on the DB-API cursor of `conn`'s connection, in `conn`'s transaction (begun as
+    SQLAlchemy would, so its ``begin`` hooks run).  SQLAlchemy's execution context is
+    skipped (a fixed cost per statement); DB-API errors are raised as SQLAlchemy's, and a
+    disconnect invalidates the connection, as :meth:`Connection.execute` does."""
+    if not conn.in_transaction():
+        conn.begin()
+    dbapi_conn = conn.connection.dbapi_connection
+    assert dbapi_conn is not None, "a connection in a transaction has a DB-API connection"
+    cursor = dbapi_conn.cursor()
+    dialect = conn.dialect
+    try:
+        if many:
+            cursor.executemany(sql, args)
+            rows: Sequence[Any] = ()
+        else:
+            cursor.execute(sql, args)
+            rows = cursor.fetchall() if cursor.description is not None else ()
+    except dialect.loaded_dbapi.Error as error:
+        invalidated = dialect.is_disconnect(error, dbapi_conn, cursor)
+        if invalidated:
+            conn.invalidate(error)
+        raise DBAPIError.instance(
+            sql,
+            args,
+            error,
+            dialect.loaded_dbapi.Error,
+            connection_invalidated=invalidated,
+            dialect=dialect,
+        ) from error
+    finally:
+        if not conn.invalidated:
+            cursor.close()
+    return Rows(rows)
 
 
 _STATE_SELECT = select(
@@ -281,14 +373,16 @@ class SqlStore:
             (_NODES, delta.node_customers, delta.node_non_customers),
         ):
             # Rows in index order: concurrent writers lock them in the same order (PostgreSQL).
-            rows = sorted(set(first) | set(second))
+            rows = sorted(first.keys() | second.keys())
             if rows:
-                updates.executemany(
+                updates.executemany_columns(
                     conn,
-                    [
-                        {"b_net": network_id, "b_i": i, "b_1": first[i], "b_2": second[i]}
-                        for i in rows
-                    ],
+                    {
+                        "b_i": rows,
+                        "b_1": [first[i] for i in rows],
+                        "b_2": [second[i] for i in rows],
+                    },
+                    b_net=network_id,
                 )
         insert_ = postgresql.insert if self._dialect() == "postgresql" else sqlite.insert
         for (node, horizon), served in sorted(delta.hails.items()):

@@ -19,6 +19,7 @@ from sqlalchemy import (
     select,
     update,
 )
+from sqlalchemy.exc import IntegrityError, MultipleResultsFound, NoResultFound
 
 from app.store.sql import Precompiled
 
@@ -89,3 +90,46 @@ def test_a_missing_parameter_is_named() -> None:
     _META.create_all(engine)
     with engine.connect() as conn, pytest.raises(ValueError, match="b_n"):
         Precompiled(_BUMP).execute(conn, {})
+
+
+def test_executemany_columns_applies_every_row_with_constants() -> None:
+    engine = create_engine("sqlite://")
+    _META.create_all(engine)
+    add = Precompiled(
+        update(_T)
+        .where(_T.c.id == bindparam("b_id"), _T.c.name == bindparam("b_name"))
+        .values(n=_T.c.n + bindparam("b_d"))
+    )
+    with engine.begin() as conn:
+        conn.execute(_T.insert(), [{"id": i, "n": 0, "name": "x"} for i in range(1, 4)])
+        add.executemany_columns(conn, {"b_id": [1, 3], "b_d": [2, 5]}, b_name="x")
+        add.executemany_columns(conn, {"b_id": [2], "b_d": [7]}, b_name="other")
+        assert conn.execute(select(_T.c.n).order_by(_T.c.id)).scalars().all() == [2, 0, 5]
+        with pytest.raises(ValueError, match="b_name"):
+            add.executemany_columns(conn, {"b_id": [1], "b_d": [1]})
+
+
+def test_driver_errors_are_sqlalchemys() -> None:
+    engine = create_engine("sqlite://")
+    _META.create_all(engine)
+    dup = Precompiled(_T.insert().values(id=bindparam("b_id"), n=0, name="x"))
+    with engine.connect() as conn:
+        dup.execute(conn, {"b_id": 1})
+        with pytest.raises(IntegrityError):
+            dup.execute(conn, {"b_id": 1})
+
+
+def test_rows_of_a_statement() -> None:
+    engine = create_engine("sqlite://")
+    _META.create_all(engine)
+    ids = Precompiled(select(_T.c.id).where(_T.c.n >= bindparam("b_n")).order_by(_T.c.id))
+    with engine.begin() as conn:
+        conn.execute(_T.insert(), [{"id": i, "n": i, "name": "x"} for i in range(1, 4)])
+        assert ids.execute(conn, {"b_n": 2}).all() == [(2,), (3,)]
+        assert ids.execute(conn, {"b_n": 3}).scalar_one() == 3
+        assert ids.execute(conn, {"b_n": 9}).first() is None
+        assert ids.execute(conn, {"b_n": 9}).scalar() is None
+        with pytest.raises(MultipleResultsFound):
+            ids.execute(conn, {"b_n": 1}).one()
+        with pytest.raises(NoResultFound):
+            ids.execute(conn, {"b_n": 9}).scalar_one()
