@@ -268,9 +268,13 @@ def test_constants_match_the_paper() -> None:
 
 
 def test_package_reexports_the_public_names() -> None:
-    assert set(scenarios.__all__) == set(paper_campus.__all__)
-    for name in scenarios.__all__:
-        assert getattr(scenarios, name) is getattr(paper_campus, name)
+    from app.scenarios import mit_tech_square
+
+    modules = (paper_campus, mit_tech_square)
+    assert set(scenarios.__all__) == {name for m in modules for name in m.__all__}
+    for m in modules:
+        for name in m.__all__:
+            assert getattr(scenarios, name) is getattr(m, name)
 
 
 def test_docstring_examples_run() -> None:
