@@ -103,6 +103,9 @@ class MetricsMiddleware:
     def __init__(self, app: ASGIApp, metrics: Metrics) -> None:
         self.app = app
         self.metrics = metrics
+        # The label children, looked up once per (method, route, status): ``labels()`` takes a
+        # lock and validates the labels on every call.  Bounded as the metrics' own children.
+        self._children: dict[tuple[str, str, str], tuple[Any, Any]] = {}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -121,11 +124,15 @@ class MetricsMiddleware:
             await self.app(scope, receive, send_wrapper)
         finally:
             route = scope.get("route")
-            template = getattr(route, "path", "unmatched")
-            self.metrics.requests.labels(scope["method"], template, str(status)).inc()
-            self.metrics.latency.labels(scope["method"], template).observe(
-                time.perf_counter() - start
-            )
+            key = (scope["method"], getattr(route, "path", "unmatched"), str(status))
+            children = self._children.get(key)
+            if children is None:
+                children = self._children[key] = (
+                    self.metrics.requests.labels(*key),
+                    self.metrics.latency.labels(*key[:2]),
+                )
+            children[0].inc()
+            children[1].observe(time.perf_counter() - start)
 
 
 class BodyLimitMiddleware:
