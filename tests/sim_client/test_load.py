@@ -65,7 +65,9 @@ def test_the_request_budget_stops_the_run(server: Server) -> None:
     assert summary.stopped_by == "max_requests"
     assert summary.errors == {}
     assert summary.connections == 2
-    assert summary.in_flight <= 2
+    # Each shuttle waits for its answer before its next request, so at most one request per
+    # shuttle is unanswered at the stop (issued ones may still wait for one of the 2 connections).
+    assert summary.in_flight <= 4
     assert summary.requests + summary.in_flight == 40
 
 
