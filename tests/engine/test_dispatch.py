@@ -172,6 +172,14 @@ def test_chance_costs_from_a_cdf_cut_at_eta_are_exact(
     full = forecast(net, bel, horizon=300.0, min_count=n_vehicles)
     cut = forecast(net, bel, horizon=300.0, min_count=2 * n_vehicles, mass=eta)
     assert cut.cdf.shape[1] <= max(full.cdf.shape[1], 2 * n_vehicles + 1)
+    if np.any(full.cdf[:, -1] < eta):
+        # Rates so high that even 2**14 counts do not reach eta (the forecast's cap): neither
+        # forecast can be planned on, and both say so.
+        assert cut.cdf.shape[1] == full.cdf.shape[1]
+        for fc in (full, cut):
+            with pytest.raises(ValueError, match="reach eta"):
+                plan_allocation(fc, planner="chance_constrained", n_vehicles=n_vehicles, eta=eta)
+        return
     a = plan_allocation(full, planner="chance_constrained", n_vehicles=n_vehicles, eta=eta)
     b = plan_allocation(cut, planner="chance_constrained", n_vehicles=n_vehicles, eta=eta)
     np.testing.assert_array_equal(a.cost, b.cost)
