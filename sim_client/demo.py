@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import secrets
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -80,6 +81,12 @@ def demo(
         "HAILFLEET_ADMIN_TOKEN": token,
         "HAILFLEET_PLANNER": planner,
     }
+
+    # A terminated demo (SIGTERM, e.g. from make under a timeout) stops its service too.
+    def _stop(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, _stop)
     exe = Path(sys.executable).with_name("hailfleet")
     command = [str(exe) if exe.exists() else "hailfleet", "serve", "--port", str(port)]
     with (work / "service.log").open("wb") as log:
@@ -114,4 +121,5 @@ def demo(
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
+            signal.signal(signal.SIGTERM, previous)
     return 0
