@@ -296,19 +296,9 @@ class Dispatcher:
         net, horizon = self.refresh()
         with self.stores.read() as store:
             order = store.order(vehicle_id)
-            if order is None:
-                if store.vehicle(vehicle_id) is None:
-                    raise NotFound(f"no vehicle {vehicle_id!r}", field="vehicle_id")
-                return self._public(vehicle_id, horizon, "idle", None, (), 0, net)
-            return self._public(
-                vehicle_id,
-                order.horizon,
-                order.kind,
-                order.node_index,
-                order.route,
-                order.version,
-                net,
-            )
+            if order is None and store.vehicle(vehicle_id) is None:
+                raise NotFound(f"no vehicle {vehicle_id!r}", field="vehicle_id")
+            return self._public(vehicle_id, order, horizon, net)
 
     def assignments(self, *, known: Mapping[str, int] | None = None) -> list[AssignmentPublic]:
         """Every vehicle's current order, by vehicle id.
@@ -321,36 +311,26 @@ class Dispatcher:
             out = []
             for v in store.vehicles():
                 o = orders.get(v.id)
-                version = 0 if o is None else o.version
-                if known is not None and known.get(v.id) == version:
+                if known is not None and known.get(v.id) == (0 if o is None else o.version):
                     continue
-                if o is None:
-                    out.append(self._public(v.id, horizon, "idle", None, (), 0, net))
-                else:
-                    out.append(
-                        self._public(v.id, o.horizon, o.kind, o.node_index, o.route, o.version, net)
-                    )
+                out.append(self._public(v.id, o, horizon, net))
             return out
 
     def _public(
-        self,
-        vehicle_id: str,
-        horizon: int,
-        kind: str,
-        node: int | None,
-        route: tuple[int, ...],
-        version: int,
-        net: Network,
+        self, vehicle_id: str, order: OrderRow | None, horizon: int, net: Network
     ) -> AssignmentPublic:
+        """`order` as the API shows it; no order yet is "idle" in the current `horizon`."""
+        if order is None:
+            order = OrderRow(vehicle_id, horizon, "idle", None, (), 0)
         return AssignmentPublic(
             vehicle_id=vehicle_id,
-            horizon=horizon,
-            horizon_start=horizon * self.horizon_s,
-            horizon_end=(horizon + 1) * self.horizon_s,
-            kind=kind,
-            node=None if node is None else net.node_ids[node],
-            route=[net.link_ids[i] for i in route],
-            version=version,
+            horizon=order.horizon,
+            horizon_start=order.horizon * self.horizon_s,
+            horizon_end=(order.horizon + 1) * self.horizon_s,
+            kind=order.kind,
+            node=None if order.node_index is None else net.node_ids[order.node_index],
+            route=[net.link_ids[i] for i in order.route],
+            version=order.version,
         )
 
     def plan(self) -> PlanPublic:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.dispatching.service import Dispatcher
-from app.engine import Network
+from app.engine import PLANNERS, Network
 from app.observability import Metrics
 from app.observations.schemas import BatchCreate
 from app.observations.service import ingest
@@ -24,7 +24,6 @@ from app.vehicles.service import register
 __all__ = ["InProcessTransport"]
 
 Json = dict[str, Any]
-_PLANNERS = ("chance_constrained", "expected_value", "sensing", "oracle")
 
 
 @dataclass
@@ -80,11 +79,11 @@ class InProcessTransport:
         true_counts: Callable[[int], dict[str, int]] | None = None,
         settings: Mapping[str, Any] | None = None,
     ) -> None:
-        if planner not in _PLANNERS:
-            raise ValueError(f"planner must be one of {_PLANNERS}, got {planner!r}")
+        if planner not in PLANNERS:
+            raise ValueError(f"planner must be one of {PLANNERS}, got {planner!r}")
         if (planner == "oracle") != (true_counts is not None):
             raise ValueError("true_counts is required by, and only used by, planner='oracle'")
-        configured: PlannerName = "expected_value" if planner == "oracle" else planner  # type: ignore[assignment]
+        configured: PlannerName = "expected_value" if planner == "oracle" else planner
         fixed = {"planner", "eta", "horizon_s", "route_links", "database_url", "admin_token"}
         clash = sorted(fixed & set(settings or {}))
         if clash:
