@@ -4,8 +4,9 @@ An operation that may write (or plan and assign, which writes) takes a turn at t
 write gate with :data:`WriteGateDep` before anything of it runs in the thread pool and keeps
 it until its transaction has ended; :data:`SessionDep` takes one itself.  Declare it before
 any dependency that reads the database, so that no connection is held while waiting.
-:func:`as_vehicle` does the same for a vehicle's write in one call: turn, token check, work
-and commit, with one worker-thread hop instead of one per dependency.
+:func:`as_vehicle` does it for a vehicle's write in one call (turn, token check, work and
+commit), through the runtime's group commit, which shares the hop and the transaction between
+the vehicles' writes that arrive together.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ import hmac
 from collections.abc import AsyncIterator, Callable, Iterator
 from typing import Annotated, TypeVar
 
-import anyio.to_thread
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy import select
@@ -24,7 +24,7 @@ from app.errors import Forbidden, NotFound, Unauthorized
 from app.models import Vehicle
 from app.runtime import Runtime
 from app.security import hash_token, token_matches
-from app.store.sql import vehicle_token_hash
+from app.store.sql import SqlStore
 
 __all__ = [
     "AdminDep",
@@ -166,48 +166,33 @@ def _authenticate(
 
 def _vehicle_id(
     vehicle_id: str,
-    session: Session,
+    store: SqlStore,
     runtime: Runtime,
     credentials: HTTPAuthorizationCredentials | None,
 ) -> str:
     """The id of the path's vehicle if the token is its own (one indexed read), else the error
     of :func:`_authenticate`."""
     if credentials is not None and "\x00" not in vehicle_id:
-        stored = vehicle_token_hash(session, vehicle_id)
+        stored = store.token_hash(vehicle_id)
         if stored is not None and token_matches(credentials.credentials, stored):
             return vehicle_id
-    return _authenticate(vehicle_id, session, runtime, credentials).id
-
-
-def _write_as_vehicle(
-    runtime: Runtime,
-    vehicle_id: str,
-    credentials: HTTPAuthorizationCredentials | None,
-    work: Callable[[Session, str], T],
-) -> T:
-    with runtime.session_factory() as session:
-        try:
-            result = work(session, _vehicle_id(vehicle_id, session, runtime, credentials))
-            session.commit()
-        except BaseException:
-            session.rollback()
-            raise
-    return result
+    return _authenticate(vehicle_id, store.session, runtime, credentials).id
 
 
 async def as_vehicle(
     runtime: Runtime,
     vehicle_id: str,
     credentials: HTTPAuthorizationCredentials | None,
-    work: Callable[[Session, str], T],
+    work: Callable[[SqlStore, str], T],
 ) -> T:
-    """Run ``work(session, vehicle_id)`` in one write transaction, as the path's vehicle.
+    """Run ``work(store, vehicle_id)`` in a write transaction, as the path's vehicle.
 
-    The whole request's database work in one worker-thread hop: a turn at the write gate is
-    taken on the event loop first (:class:`app.errors.Unavailable` after its timeout), then the
-    token is checked, `work` runs and the transaction commits, all in the same thread, before
-    the turn is given back.  An error rolls everything back.  The caller must not hold a turn
-    already (nor a :data:`SessionDep`): this takes its own.
+    The job goes through the runtime's :class:`app.group_commit.GroupCommit`: on a worker
+    thread, in a transaction it may share with other vehicles' writes (in a savepoint of its
+    own), the token is checked and `work` runs; the result is returned once the transaction
+    has committed.  An error undoes all of this job and nothing of the others.  The turn at
+    the write gate is taken for it (:class:`app.errors.Unavailable` when none comes in time):
+    the caller must not hold one already (nor a :data:`SessionDep`).
 
     Parameters
     ----------
@@ -226,10 +211,11 @@ async def as_vehicle(
     T
         What `work` returned, once committed.
     """
-    async with runtime.write_gate.turn():
-        return await anyio.to_thread.run_sync(
-            _write_as_vehicle, runtime, vehicle_id, credentials, work
-        )
+
+    def job(store: SqlStore) -> T:
+        return work(store, _vehicle_id(vehicle_id, store, runtime, credentials))
+
+    return await runtime.group_commit.run(job)
 
 
 def _token_owner(session: Session, token: str) -> Vehicle | None:

@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db import POOL_TIMEOUT_S, writer_slots
 from app.engine import Network
 from app.errors import Unavailable
+from app.group_commit import GroupCommit
 from app.models import NetworkRecord
 from app.observability import Metrics
 from app.settings import Settings
@@ -117,7 +118,13 @@ class Runtime:
 
     ``session_factory`` opens write transactions, ``read_factory`` read-only ones (on SQLite
     they differ in how a transaction begins; see :func:`app.db.create_db_engine`).  Requests
-    that may write take a turn at ``write_gate`` first (see :class:`WriteGate`).
+    that may write take a turn at ``write_gate`` first (see :class:`WriteGate`); observation
+    batches go through ``group_commit``, which takes the turns for them.
+
+    Group commit shares transactions only on SQLite (at most ``group_commit_max`` jobs each):
+    its one writer runs them one after another anyway.  On PostgreSQL each job keeps its own
+    transaction: concurrent groups would take their row locks in no common order and could
+    deadlock each other.
     """
 
     settings: Settings
@@ -128,8 +135,16 @@ class Runtime:
     networks: NetworkCache = field(init=False)
     stores: SqlStores = field(init=False)
     write_gate: WriteGate = field(init=False)
+    group_commit: GroupCommit = field(init=False)
 
     def __post_init__(self) -> None:
         self.write_gate = WriteGate(writer_slots(self.engine), timeout=POOL_TIMEOUT_S)
         self.networks = NetworkCache(self.settings.route_links)
         self.stores = SqlStores(self.session_factory, self.read_factory, self.networks)
+        shared = self.engine.dialect.name == "sqlite"
+        self.group_commit = GroupCommit(
+            self.write_gate,
+            self.session_factory,
+            self.networks,
+            max_group=self.settings.group_commit_max if shared else 1,
+        )

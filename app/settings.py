@@ -26,6 +26,11 @@ class Settings(BaseSettings):
     horizon_s: float = Field(300.0, gt=0.0)
     max_batch_items: int = Field(1000, ge=1)
     max_body_bytes: int = Field(2_000_000, ge=1024)
+    group_commit_max: int = Field(
+        64,
+        ge=1,
+        description="most observation batches committed in one transaction on SQLite (1: off)",
+    )
     future_tolerance_s: float = Field(3600.0, gt=0.0)
     route_links: int = Field(5, ge=1)
     prior_link_alpha: float = Field(1.0, gt=0.0)

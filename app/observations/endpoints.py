@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response
-from sqlalchemy.orm import Session
 
 from app.deps import CredentialsDep, as_vehicle, runtime_of
 from app.errors import (
@@ -17,9 +16,10 @@ from app.errors import (
 )
 from app.observations import service
 from app.observations.schemas import BatchAck, BatchCreate
+from app.routing import DirectRoute
 from app.store.sql import SqlStore
 
-router = APIRouter(prefix="/v1/vehicles", tags=["observations"])
+router = APIRouter(prefix="/v1/vehicles", tags=["observations"], route_class=DirectRoute)
 
 
 @router.post(
@@ -42,8 +42,8 @@ async def post_observations(
     # serialized once here (``response_model`` documents it) rather than validated again.
     runtime = runtime_of(request)
 
-    def work(session: Session, vid: str) -> BatchAck:
-        return service.ingest(SqlStore(session, runtime.networks), runtime, vid, body)
+    def work(store: SqlStore, vid: str) -> BatchAck:
+        return service.ingest(store, runtime, vid, body)
 
     ack = await as_vehicle(runtime, vehicle_id, credentials, work)
     return Response(ack.model_dump_json(), media_type="application/json")

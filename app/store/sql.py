@@ -47,7 +47,7 @@ from app.models import (
 from app.observations.delta import Delta
 from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
 
-__all__ = ["Precompiled", "Rows", "SqlStore", "SqlStores", "vehicle_token_hash"]
+__all__ = ["Precompiled", "Rows", "SqlStore", "SqlStores"]
 
 
 class Precompiled:
@@ -317,25 +317,42 @@ def _plan(p: PlanRecord) -> PlanRow:
     )
 
 
-def vehicle_token_hash(session: Session, vehicle_id: str) -> str | None:
-    """The stored token digest of a vehicle, or None if there is no such vehicle."""
-    value = _TOKEN_HASH.execute(session.connection(), {"b_id": vehicle_id}).scalar()
-    return None if value is None else str(value)
-
-
 class SqlStore:
     """:class:`app.store.Store` on `session`, whose transaction the caller owns."""
 
     def __init__(self, session: Session, networks: Any) -> None:
         self.session = session
         self._networks = networks  # app.runtime.NetworkCache
+        self._transaction: Any = None
+        self._connection: Any = None
 
     @property
     def _conn(self) -> Any:
-        return self.session.connection()
+        # The session's connection, looked up once per transaction (``Session.connection()``
+        # walks the ORM's transaction state machine on every call).
+        transaction = self.session.get_transaction()
+        if transaction is None or transaction is not self._transaction:
+            self._connection = self.session.connection()
+            self._transaction = self.session.get_transaction()
+        return self._connection
 
     def _dialect(self) -> str:
         return self.session.get_bind().dialect.name
+
+    # -- savepoints (group commit: one per job of a shared transaction)
+
+    def savepoint(self) -> None:
+        """Begin a savepoint (the transaction first, if none is open)."""
+        _run(self._conn, "SAVEPOINT hailfleet_job", (), many=False)
+
+    def release_savepoint(self) -> None:
+        """Keep what was done since :meth:`savepoint`."""
+        _run(self._conn, "RELEASE SAVEPOINT hailfleet_job", (), many=False)
+
+    def rollback_to_savepoint(self) -> None:
+        """Undo what was done since :meth:`savepoint`, and end it."""
+        _run(self._conn, "ROLLBACK TO SAVEPOINT hailfleet_job", (), many=False)
+        _run(self._conn, "RELEASE SAVEPOINT hailfleet_job", (), many=False)
 
     # -- clock and network
 
@@ -419,6 +436,11 @@ class SqlStore:
         return Stats(ped, win, cus, non)
 
     # -- vehicles
+
+    def token_hash(self, vehicle_id: str) -> str | None:
+        """The stored token digest of a vehicle, or None if there is no such vehicle."""
+        value = _TOKEN_HASH.execute(self._conn, {"b_id": vehicle_id}).scalar()
+        return None if value is None else str(value)
 
     def add_vehicle(self, vehicle_id: str, name: str, token_hash: str) -> None:
         self._conn.execute(

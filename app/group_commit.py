@@ -1,0 +1,196 @@
+"""Group commit: write requests that arrive together share one transaction and one commit.
+
+On a single SQLite writer most of a small write is fixed cost (a turn at the write gate, a hop
+to a worker thread, a session, ``BEGIN IMMEDIATE``, ``COMMIT``), paid once per request.
+:class:`GroupCommit` pays it once per group instead: requests queue their job on the event
+loop; a drainer takes a turn at the gate, then runs every job that is waiting (up to a limit)
+in one transaction on one worker thread, each job in its own savepoint, and commits.  Each job
+is still applied whole or not at all: one that raises is rolled back to its savepoint and gets
+its error; the others are unaffected.  Results are delivered only after the commit, so an
+acknowledged write is a committed write; if the commit fails every job of the group fails and
+none was applied.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
+
+import anyio.to_thread
+from anyio.lowlevel import RunVar
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.errors import Unavailable
+from app.store.sql import SqlStore
+
+if TYPE_CHECKING:
+    from app.runtime import WriteGate
+
+__all__ = ["GroupCommit"]
+
+T = TypeVar("T")
+Job = Callable[[SqlStore], Any]
+
+
+@dataclass
+class _Queued(Generic[T]):
+    job: Callable[[SqlStore], T]
+    future: asyncio.Future[T]
+
+
+@dataclass
+class _LoopState:
+    """What one event loop's requests share: the waiting jobs and the running drainers."""
+
+    waiting: deque[_Queued[Any]] = field(default_factory=deque)
+    drainers: set[asyncio.Task[None]] = field(default_factory=set)
+
+
+class GroupCommit:
+    """Runs write jobs in shared transactions, at most `max_group` per transaction.
+
+    Parameters
+    ----------
+    gate
+        The write gate: a drainer holds a turn while its transaction is open, so groups share
+        the writer with every other write of the service.  At most ``gate.slots`` drainers run.
+    session_factory
+        Opens the write transactions.
+    networks
+        The runtime's network cache, for the :class:`app.store.sql.SqlStore` of each group.
+    max_group
+        The most jobs in one transaction; 1 gives every job its own (no savepoints).
+
+    Examples
+    --------
+    In a request, ``ack = await group_commit.run(lambda store: ingest(store, ...))``: the job
+    runs on a worker thread and must not commit; its result is returned once committed.
+    """
+
+    def __init__(
+        self,
+        gate: WriteGate,
+        session_factory: sessionmaker[Session],
+        networks: Any,
+        *,
+        max_group: int,
+    ) -> None:
+        if isinstance(max_group, bool) or not isinstance(max_group, int) or max_group < 1:
+            raise ValueError(f"max_group must be a positive integer, got {max_group!r}")
+        self.gate = gate
+        self.max_group = max_group
+        self._session_factory = session_factory
+        self._networks = networks
+        self._state: RunVar[_LoopState] = RunVar(f"hailfleet_group_commit_{id(self)}")
+
+    def _loop_state(self) -> _LoopState:
+        try:
+            return self._state.get()
+        except LookupError:
+            state = _LoopState()
+            self._state.set(state)
+            return state
+
+    async def run(self, job: Callable[[SqlStore], T]) -> T:
+        """`job`'s result once its transaction has committed, or the error it raised.
+
+        :class:`app.errors.Unavailable` (nothing done) when no turn at the gate came within
+        its timeout.  The job may run with other jobs before and after it in its transaction:
+        it must not commit, and sees what they wrote (as if they ran just before it).
+        """
+        state = self._loop_state()
+        future: asyncio.Future[T] = asyncio.get_running_loop().create_future()
+        state.waiting.append(_Queued(job, future))
+        if len(state.drainers) < self.gate.slots:
+            task = asyncio.get_running_loop().create_task(self._drain(state))
+            state.drainers.add(task)
+            task.add_done_callback(state.drainers.discard)
+        try:
+            # Shielded: a cancelled request's job may be running already; it finishes anyway.
+            return await asyncio.shield(future)
+        except asyncio.CancelledError:
+            future.add_done_callback(_retrieve)
+            raise
+
+    async def _drain(self, state: _LoopState) -> None:
+        while state.waiting:
+            group: list[_Queued[Any]] = []
+            try:
+                async with self.gate.turn():
+                    group = [state.waiting.popleft() for _ in range(self._take(state))]
+                    if not group:
+                        return
+                    outcomes = await anyio.to_thread.run_sync(self._commit, group)
+            except Unavailable as error:
+                # No turn came: every job waiting now has waited since this drainer began to.
+                while state.waiting:
+                    _deliver(state.waiting.popleft(), (False, error))
+                return
+            except BaseException as error:  # the drainer itself was cancelled or broke
+                for queued in group:
+                    _deliver(queued, (False, error))
+                raise
+            for queued, outcome in zip(group, outcomes, strict=True):
+                _deliver(queued, outcome)
+
+    def _take(self, state: _LoopState) -> int:
+        return min(len(state.waiting), self.max_group)
+
+    def _commit(self, group: list[_Queued[Any]]) -> list[tuple[bool, Any]]:
+        """Run `group` in one transaction (on a worker thread); (ok, result or error) each."""
+        outcomes: list[tuple[bool, Any]] = []
+        with self._session_factory() as session:
+            store = SqlStore(session, self._networks)
+            try:
+                if len(group) == 1:
+                    outcomes.append(_attempt(group[0].job, store))
+                    if not outcomes[0][0]:
+                        session.rollback()
+                        return outcomes
+                else:
+                    for queued in group:
+                        store.savepoint()
+                        outcome = _attempt(queued.job, store)
+                        if outcome[0]:
+                            store.release_savepoint()
+                        else:
+                            store.rollback_to_savepoint()
+                            session.expunge_all()
+                        outcomes.append(outcome)
+                session.commit()
+            except Exception as error:
+                session.rollback()
+                # Nothing of the group was applied: the jobs that had succeeded fail with the
+                # group's error, those that had not (and any not run) with their own.
+                done = outcomes + [(False, error)] * (len(group) - len(outcomes))
+                return [(False, error) if ok else (False, value) for ok, value in done]
+        return outcomes
+
+
+def _attempt(job: Job, store: SqlStore) -> tuple[bool, Any]:
+    try:
+        return True, job(store)
+    except Exception as error:
+        return False, error
+
+
+def _deliver(queued: _Queued[Any], outcome: tuple[bool, Any]) -> None:
+    future = queued.future
+    if future.done():
+        return
+    ok, value = outcome
+    if ok:
+        future.set_result(value)
+    elif isinstance(value, asyncio.CancelledError):
+        future.cancel()
+    else:
+        future.set_exception(value)
+
+
+def _retrieve(future: asyncio.Future[Any]) -> None:
+    """Marks the outcome of a job whose request went away as seen (no 'never retrieved')."""
+    if not future.cancelled():
+        future.exception()

@@ -1,0 +1,167 @@
+"""A route class for hot path operations: parameters bound directly, body parsed once.
+
+FastAPI solves an operation's dependencies and validates its body through generic machinery
+(JSON decoded to Python objects, then validated) on every request; for the service's hottest
+operation, a shuttle's observation batch, that machinery costs more than the work.
+:class:`DirectRoute` keeps the operation an ordinary FastAPI route (its OpenAPI entry, its
+error handlers, its middleware) but binds the few kinds of parameter such an operation takes
+itself, and validates a valid body straight from its bytes with pydantic-core.  Anything it
+refuses is refused exactly as FastAPI refuses it: invalid bodies get the same validation
+errors, by decoding and validating them FastAPI's way once the fast parse has failed.
+"""
+
+from __future__ import annotations
+
+import email.message
+import inspect
+import json
+import typing
+from collections.abc import Awaitable, Callable, Coroutine
+from typing import Any
+
+from fastapi import params
+from fastapi.exceptions import RequestValidationError
+from fastapi.routing import APIRoute
+from fastapi.security import HTTPBearer
+from pydantic import BaseModel, ValidationError
+from starlette.exceptions import HTTPException
+from starlette.requests import Request
+from starlette.responses import Response
+
+__all__ = ["DirectRoute"]
+
+Binder = Callable[[Request], Awaitable[Any]]
+
+
+class DirectRoute(APIRoute):
+    """An :class:`fastapi.routing.APIRoute` whose handler binds the endpoint's parameters itself.
+
+    The endpoint must be an ``async def`` returning a :class:`starlette.responses.Response`
+    (no response model validation runs; ``response_model`` still documents it), and each of
+    its parameters one of:
+
+    * a path parameter (annotated ``str``, named as in the path);
+    * the JSON body, annotated with a pydantic model: validated from the raw bytes when it is
+      valid; otherwise the request fails with FastAPI's own errors (422, or 400 for a body
+      that is not UTF-8), for a missing or non-JSON content type too;
+    * :class:`starlette.requests.Request`;
+    * ``Annotated[..., Depends(bearer)]`` with an :class:`fastapi.security.HTTPBearer`
+      instance: its credentials, or whatever the scheme itself does without them.
+
+    Anything else is a :class:`TypeError` when the route is made.  Use it through
+    ``APIRouter(route_class=DirectRoute)`` or ``@router.post(..., route_class_override=...)``.
+    """
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        endpoint = self.endpoint
+        if not inspect.iscoroutinefunction(endpoint):
+            raise TypeError(f"{endpoint.__qualname__}: a DirectRoute endpoint must be async")
+        binders = _binders(endpoint, self.param_convertors)
+
+        async def handler(request: Request) -> Response:
+            kwargs = {name: await bind(request) for name, bind in binders.items()}
+            response = await endpoint(**kwargs)
+            if not isinstance(response, Response):
+                raise TypeError(f"{endpoint.__qualname__} must return a Response")
+            return response
+
+        return handler
+
+
+def _binders(endpoint: Callable[..., Any], path_params: dict[str, Any]) -> dict[str, Binder]:
+    hints = typing.get_type_hints(endpoint, include_extras=True)
+    binders: dict[str, Binder] = {}
+    for name in inspect.signature(endpoint).parameters:
+        hint = hints.get(name)
+        where = f"{endpoint.__qualname__}({name})"
+        if hint is Request:
+            binders[name] = _request
+        elif name in path_params and hint is str:
+            binders[name] = _path_param(name)
+        elif isinstance(hint, type) and issubclass(hint, BaseModel):
+            binders[name] = _json_body(hint)
+        elif typing.get_origin(hint) is typing.Annotated:
+            scheme = _bearer_scheme(hint)
+            if scheme is None:
+                raise TypeError(f"{where}: only an HTTPBearer dependency can be bound")
+            binders[name] = scheme
+        else:
+            raise TypeError(f"{where}: {hint!r} is not a parameter a DirectRoute binds")
+    return binders
+
+
+async def _request(request: Request) -> Request:
+    return request
+
+
+def _path_param(name: str) -> Binder:
+    async def bind(request: Request) -> str:
+        value: str = request.path_params[name]
+        return value
+
+    return bind
+
+
+def _bearer_scheme(hint: Any) -> HTTPBearer | None:
+    for extra in hint.__metadata__:
+        if isinstance(extra, params.Depends) and isinstance(extra.dependency, HTTPBearer):
+            return extra.dependency
+    return None
+
+
+def _json_body(model: type[BaseModel]) -> Binder:
+    async def bind(request: Request) -> BaseModel:
+        body = await request.body()
+        if body and _is_json(request.headers.get("content-type")):
+            try:
+                return model.model_validate_json(body)
+            except ValidationError:
+                pass  # parsed again below, to refuse it with the errors FastAPI would give
+        return _as_fastapi_would(model, body, request.headers.get("content-type"))
+
+    return bind
+
+
+def _is_json(content_type: str | None) -> bool:
+    if content_type == "application/json":
+        return True
+    if not content_type:
+        return False
+    message = email.message.Message()
+    message["content-type"] = content_type
+    subtype = message.get_content_subtype()
+    return message.get_content_maintype() == "application" and (
+        subtype == "json" or subtype.endswith("+json")
+    )
+
+
+def _as_fastapi_would(model: type[BaseModel], body: bytes, content_type: str | None) -> BaseModel:
+    """`body` validated as FastAPI validates it (``fastapi.routing.get_request_handler``):
+    decoded with :func:`json.loads` when its content type is JSON, else left as bytes (which
+    no model accepts), then validated as Python data; its errors raised as FastAPI's."""
+    if not body:
+        missing = [{"type": "missing", "loc": ("body",), "msg": "Field required", "input": None}]
+        raise RequestValidationError(missing, body=None)
+    value = body
+    if _is_json(content_type):
+        try:
+            value = json.loads(body)
+        except json.JSONDecodeError as error:
+            decode = {
+                "type": "json_invalid",
+                "loc": ("body", error.pos),
+                "msg": "JSON decode error",
+                "input": {},
+                "ctx": {"error": error.msg},
+            }
+            raise RequestValidationError([decode], body=error.doc) from error
+        except ValueError as error:  # not UTF-8
+            detail = "There was an error parsing the body"
+            raise HTTPException(status_code=400, detail=detail) from error
+    try:
+        return model.model_validate(value, from_attributes=True)
+    except ValidationError as error:
+        errors = [
+            {**e, "loc": ("body", *e.get("loc", ()))} for e in error.errors(include_url=False)
+        ]
+        raise RequestValidationError(errors, body=value) from error
