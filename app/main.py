@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -56,6 +57,11 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
         if migrate_on_start:
             migrate.upgrade(settings.database_url)
         _load_default_network(runtime)
+        # Everything built so far lives as long as the process: out of the cyclic collector's
+        # reach, a full collection no longer walks it (it took ~100 ms, a latency spike
+        # every few seconds under load).
+        gc.collect()
+        gc.freeze()
         if "admin_token" not in settings.model_fields_set:
             log.warning(
                 "HAILFLEET_ADMIN_TOKEN is not set; this process's admin token is %s",
@@ -78,9 +84,9 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
     )
     app.state.runtime = runtime
     install_error_handlers(app)
+    app.include_router(observations_router)  # first: routes match in order; the hot path
     app.include_router(network_router)
     app.include_router(vehicles_router)
-    app.include_router(observations_router)
     app.include_router(dispatch_router)
     app.include_router(streams_router)
     app.include_router(dashboard_router)

@@ -69,20 +69,26 @@ def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
     # The two large parts, link counts and node observations, are resolved in plain loops
     # over local names: they are most of a batch, and a call per item would double their cost.
     link_index = net.link_index
-    pedestrians, window_us, link_times = d.link_pedestrians, d.link_window_us, d.link_times
+    pedestrians: dict[int, int] = {}
+    window_us: dict[int, int] = {}
+    link_times = d.link_times
     for i, lc in enumerate(batch.link_counts):
         try:
             link = link_index(lc.link)
         except ValueError:
             _link(net, lc.link, i)
             raise
-        if lc.time > event_time:
-            _time(lc.time, event_time, "link_counts", i)
-        pedestrians[link] += lc.pedestrians
-        window_us[link] += max(1, round(lc.window_s * 1e6))
-        link_times.append((lc.time, i, link))
+        time = lc.time
+        if time > event_time:
+            _time(time, event_time, "link_counts", i)
+        pedestrians[link] = pedestrians.get(link, 0) + lc.pedestrians
+        # At least 1 us: a window is positive.
+        window_us[link] = window_us.get(link, 0) + (round(lc.window_s * 1e6) or 1)
+        link_times.append((time, i, link))
+    d.link_pedestrians.update(pedestrians)
+    d.link_window_us.update(window_us)
     node_index = net.node_index
-    non_customers = d.node_non_customers
+    non_customers: dict[int, int] = {}
     for i, no in enumerate(batch.node_observations):
         try:
             node = node_index(no.node)
@@ -91,7 +97,8 @@ def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
             raise
         if no.time > event_time:
             _time(no.time, event_time, "node_observations", i)
-        non_customers[node] += no.non_customers
+        non_customers[node] = non_customers.get(node, 0) + no.non_customers
+    d.node_non_customers.update(non_customers)
     events: list[tuple[float, int, int, str, float | None, float | None]] = []
     for i, pu in enumerate(batch.pickups):
         node = _node(net, pu.node, "pickups", i)
