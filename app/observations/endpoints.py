@@ -42,8 +42,14 @@ async def post_observations(
     # serialized once here (``response_model`` documents it) rather than validated again.
     runtime = runtime_of(request)
 
+    # Logged as sent (the body was validated from these bytes; Starlette keeps them).
+    try:
+        text: str | None = (await request.body()).decode()
+    except UnicodeDecodeError:
+        text = None
+
     def work(store: SqlStore, vid: str) -> BatchAck:
-        return service.ingest(store, runtime, vid, body)
+        return service.ingest(store, runtime, vid, body, text=text)
 
     ack = await as_vehicle(runtime, vehicle_id, credentials, work)
     return Response(ack.model_dump_json(), media_type="application/json")

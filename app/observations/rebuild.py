@@ -12,7 +12,7 @@ from sqlalchemy.orm import Session
 from app.engine import Network
 from app.models import Batch, HailCount, LinkStat, NetworkRecord, NodeStat
 from app.observations.delta import resolve
-from app.observations.schemas import BatchCreate
+from app.observations.schemas import read_logged
 
 __all__ = ["Rebuild", "rebuild"]
 
@@ -85,7 +85,7 @@ def rebuild(session: Session, horizon_s: float, route_links: int, *, fix: bool) 
         for batch in session.scalars(
             select(Batch).where(Batch.network_id == record.id).order_by(Batch.id)
         ):
-            d = resolve(BatchCreate.model_validate_json(batch.body), net, horizon_s)
+            d = resolve(read_logged(batch.body), net, horizon_s)
             ped.update(d.link_pedestrians)
             win.update(d.link_window_us)
             cus.update(d.node_customers)

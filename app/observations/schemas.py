@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import json
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 __all__ = [
     "BatchAck",
@@ -14,6 +15,7 @@ __all__ = [
     "NodeObservationIn",
     "PickupIn",
     "StatusIn",
+    "read_logged",
 ]
 
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -82,6 +84,21 @@ class BatchCreate(BaseModel):
     pickups: list[PickupIn] = Field(default_factory=list, max_length=100_000)
     dropoffs: list[DropoffIn] = Field(default_factory=list, max_length=100_000)
     status: StatusIn | None = None
+
+
+def read_logged(text: str) -> BatchCreate:
+    """A batch from the event log, read back the way the service accepted it.
+
+    Bodies are logged as the vehicle sent them (decoded as UTF-8).  The service validates a
+    body straight from its JSON and, only when that fails, as FastAPI would
+    (:func:`json.loads` of the bytes, then Python validation; see :mod:`app.routing`), so the
+    same two steps read it back: a body that starts with a byte order mark, say, is only
+    accepted by the second.
+    """
+    try:
+        return BatchCreate.model_validate_json(text)
+    except ValidationError:
+        return BatchCreate.model_validate(json.loads(text.encode()))
 
 
 class BatchAck(BaseModel):

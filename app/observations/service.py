@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import json
 
 import numpy as np
 import numpy.typing as npt
@@ -11,41 +10,44 @@ import numpy.typing as npt
 from app.dispatching.routes import route_done
 from app.errors import Conflict, Invalid, TooLarge
 from app.observations.delta import Delta, resolve
-from app.observations.schemas import BatchAck, BatchCreate
+from app.observations.schemas import BatchAck, BatchCreate, read_logged
 from app.store import Context, OrderRow, Store, VehicleRow
 
-__all__ = ["digest_of", "fleet_changed", "ingest", "legacy_digest_of"]
+__all__ = ["canonical_text", "fleet_changed", "ingest"]
 
 
-def digest_of(batch: BatchCreate) -> tuple[str, str]:
-    """Canonical JSON of a batch and its SHA-256: what makes a retry recognisable.
-
-    The JSON is pydantic's serialization of the validated batch (every field, in the model's
-    order), so equal batches give equal text however the client spelled them.
-    """
-    raw = batch.model_dump_json().encode()
-    return raw.decode(), hashlib.sha256(raw).hexdigest()
+def canonical_text(batch: BatchCreate) -> str:
+    """The canonical JSON of a batch: pydantic's serialization of the validated batch (every
+    field, in the model's order), equal for equal batches however the client spelled them."""
+    return batch.model_dump_json()
 
 
-def legacy_digest_of(batch: BatchCreate) -> str:
-    """The digest batches were logged with before :func:`digest_of` (sorted-key JSON).
-
-    Consulted only when a retry's digest differs from the logged one, so that a batch accepted
-    before the change is still recognised when it is retried.
-    """
-    text = json.dumps(batch.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def ingest(store: Store, ctx: Context, vehicle_id: str, batch: BatchCreate) -> BatchAck:
+def ingest(
+    store: Store, ctx: Context, vehicle_id: str, batch: BatchCreate, *, text: str | None = None
+) -> BatchAck:
     """Accept `batch` from the vehicle, or acknowledge it again if it is a retry.
 
     The batch is logged first (a retry finds its (vehicle, seq) taken, the one extra read is
     on that path), then validated, then applied: any error undoes the whole transaction, log
     entry included, and the caller's transaction makes the writes one unit.
+
+    Parameters
+    ----------
+    store, ctx
+        The transaction's store and the service's settings and metrics.
+    vehicle_id
+        The authenticated vehicle.
+    batch
+        The validated batch.
+    text
+        The JSON text `batch` was validated from, logged as it came (read back with
+        :func:`app.observations.schemas.read_logged`); by default its canonical text.  A retry
+        is recognised by the digest of the text, or failing that by equal canonical texts.
     """
     settings = ctx.settings
-    text, digest = digest_of(batch)
+    if text is None:
+        text = canonical_text(batch)
+    digest = hashlib.sha256(text.encode()).hexdigest()
     n_items = (
         len(batch.link_counts)
         + len(batch.node_observations)
@@ -87,12 +89,23 @@ def ingest(store: Store, ctx: Context, vehicle_id: str, batch: BatchCreate) -> B
     return BatchAck(seq=batch.seq, duplicate=False, observations=delta.observations, clock=clock)
 
 
-def _again(store: Store, existing: tuple[str, int], digest: str, batch: BatchCreate) -> BatchAck:
-    if existing[0] != digest and existing[0] != legacy_digest_of(batch):
+def _again(
+    store: Store, existing: tuple[str, int, str], digest: str, batch: BatchCreate
+) -> BatchAck:
+    logged_digest, observations, logged_body = existing
+    if logged_digest != digest and not _same(logged_body, batch):
         raise Conflict(f"batch {batch.seq} was already accepted with a different body", field="seq")
     return BatchAck(
-        seq=batch.seq, duplicate=True, observations=existing[1], clock=store.state().clock
+        seq=batch.seq, duplicate=True, observations=observations, clock=store.state().clock
     )
+
+
+def _same(logged_body: str, batch: BatchCreate) -> bool:
+    """Whether a logged body is `batch` spelled differently (or logged by an older version)."""
+    try:
+        return canonical_text(read_logged(logged_body)) == canonical_text(batch)
+    except ValueError:  # json.JSONDecodeError and pydantic's ValidationError
+        return False
 
 
 def fleet_changed(

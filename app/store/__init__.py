@@ -108,8 +108,8 @@ class Store(Protocol):
     def current_network(self) -> tuple[int, Network]: ...
 
     # -- the event log and statistics
-    def batch(self, vehicle_id: str, seq: int) -> tuple[str, int] | None:
-        """(digest, observations) of an accepted batch, or None."""
+    def batch(self, vehicle_id: str, seq: int) -> tuple[str, int, str] | None:
+        """(digest, observations, body) of an accepted batch, or None."""
         ...
 
     def log_batch(

@@ -45,7 +45,7 @@ class _Tables:
     fleet_revision: int = 0
     assigned_revision: int = -1
     assigned_horizon: int = -1
-    batches: dict[tuple[str, int], tuple[str, int]] = field(default_factory=dict)
+    batches: dict[tuple[str, int], tuple[str, int, str]] = field(default_factory=dict)
     pedestrians: Counter[int] = field(default_factory=Counter)
     window_us: Counter[int] = field(default_factory=Counter)
     customers: Counter[int] = field(default_factory=Counter)
@@ -101,7 +101,7 @@ class MemoryStore:
 
     # -- the event log and statistics
 
-    def batch(self, vehicle_id: str, seq: int) -> tuple[str, int] | None:
+    def batch(self, vehicle_id: str, seq: int) -> tuple[str, int, str] | None:
         return self._t.batches.get((vehicle_id, seq))
 
     def log_batch(
@@ -119,7 +119,7 @@ class MemoryStore:
         if key in self._t.batches:
             return False
         self._keep(self._t.batches, key)
-        self._t.batches[key] = (digest, n_observations)
+        self._t.batches[key] = (digest, n_observations, body)
         return True
 
     def add_stats(self, network_id: int, delta: Delta) -> None:

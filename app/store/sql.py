@@ -212,7 +212,7 @@ _TOKEN_HASH = Precompiled(select(Vehicle.token_hash).where(Vehicle.id == bindpar
 # records never change once written, so only the current record's id is read per request.
 _NETWORKS_BY_ID: weakref.WeakKeyDictionary[Any, dict[int, Network]] = weakref.WeakKeyDictionary()
 _EXISTING = Precompiled(
-    select(Batch.digest, Batch.n_observations).where(
+    select(Batch.digest, Batch.n_observations, Batch.body).where(
         Batch.vehicle_id == bindparam("b_vehicle"), Batch.seq == bindparam("b_seq")
     )
 )
@@ -375,9 +375,9 @@ class SqlStore:
 
     # -- the event log and statistics
 
-    def batch(self, vehicle_id: str, seq: int) -> tuple[str, int] | None:
+    def batch(self, vehicle_id: str, seq: int) -> tuple[str, int, str] | None:
         row = _EXISTING.execute(self._conn, {"b_vehicle": vehicle_id, "b_seq": seq}).first()
-        return None if row is None else (row[0], row[1])
+        return None if row is None else (row[0], row[1], row[2])
 
     def log_batch(self, **values: Any) -> bool:
         params = {f"b_{c}": values[c] for c in _BATCH_COLUMNS}

@@ -21,7 +21,6 @@ import httpx
 
 from app.db import create_db_engine, create_session_factory
 from app.observations.rebuild import rebuild
-from app.observations.schemas import BatchCreate
 from tests.conftest import ADMIN, make_settings
 from tests.e2e.server import Server, Totals, logged_batches, random_batch, stored_totals
 
@@ -31,10 +30,6 @@ BUDGET_S = 55.0
 TIMEOUT = httpx.Timeout(10.0, connect=2.0)
 
 Key = tuple[str, int]
-
-
-def _canonical(body: dict[str, Any]) -> dict[str, Any]:
-    return BatchCreate.model_validate(body).model_dump(mode="json")
 
 
 class Stream:
@@ -169,7 +164,7 @@ def test_sigkill_mid_stream_loses_no_acknowledged_batch(database_url: str, tmp_p
             assert not missing, f"acknowledged batches lost: {sorted(missing)[:5]}"
             assert set(log) <= set(sent), "the log holds batches nobody sent"
             for key, (_n, body) in log.items():
-                assert body == _canonical(sent[key]), f"{key} is not logged as sent"
+                assert body == sent[key], f"{key} is not logged as sent"
             committed_unacked = set(log) & stream.unacked
             print(
                 f"round {round_}: killed after {len(stream.acked)} acks with {in_flight} in "

@@ -1,17 +1,19 @@
-"""What makes a retry recognisable: the canonical digest of a batch, old and new."""
+"""What makes a retry recognisable: the digest of the logged text, else equal canonical texts."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 from typing import Any
 
 import pytest
+from pydantic import ValidationError
 
 from app.engine import Network
 from app.errors import Conflict, Invalid
 from app.observability import Metrics
-from app.observations.schemas import BatchCreate
-from app.observations.service import digest_of, ingest, legacy_digest_of
+from app.observations.schemas import BatchCreate, read_logged
+from app.observations.service import canonical_text, ingest
 from app.scenarios import paper_campus_network_data
 from app.settings import Settings
 from app.store.memory import MemoryStores
@@ -43,51 +45,66 @@ def _body(ctx: _Memory, seq: int, pedestrians: int = 2) -> dict[str, Any]:
     }
 
 
-def test_equal_batches_have_equal_digests_however_spelled() -> None:
+def test_equal_batches_have_equal_canonical_texts_however_spelled() -> None:
     body = {"seq": 3, "event_time": 1, "pickups": [{"node": "a", "time": 1}]}
     respelled = '{"pickups": [{"time": 1.0, "node": "a"}], "event_time": 1.0, "seq": 3}'
     a = BatchCreate.model_validate(body)
     b = BatchCreate.model_validate_json(respelled)
-    assert digest_of(a) == digest_of(b)
-    assert legacy_digest_of(a) == legacy_digest_of(b)
+    assert canonical_text(a) == canonical_text(b)
     other = BatchCreate.model_validate({**body, "event_time": 2})
-    assert digest_of(other)[1] != digest_of(a)[1]
-    assert legacy_digest_of(other) != legacy_digest_of(a)
+    assert canonical_text(other) != canonical_text(a)
+    assert read_logged(canonical_text(a)) == a
 
 
-def test_the_logged_text_is_the_batch() -> None:
-    batch = BatchCreate.model_validate({"seq": 1, "event_time": 2.5, "status": None})
-    text, digest = digest_of(batch)
-    assert BatchCreate.model_validate_json(text) == batch
-    assert json.loads(text)["event_time"] == 2.5
-    assert len(digest) == 64 and digest != legacy_digest_of(batch)
+def test_a_body_only_json_loads_accepts_is_read_back_as_it_was_accepted() -> None:
+    # pydantic-core refuses a byte order mark; json.loads of the bytes, and so FastAPI's
+    # validation and the service's fallback, take it.
+    text = '\ufeff{"seq": 1, "event_time": 1, "pickups": [{"node": "n1", "time": 1}]}'
+    with pytest.raises(ValidationError):
+        BatchCreate.model_validate_json(text)
+    assert read_logged(text).pickups[0].node == "n1"
 
 
-@pytest.mark.parametrize("legacy", [False, True])
-def test_a_retry_matches_either_digest_and_a_changed_body_conflicts(
-    ctx: _Memory, legacy: bool
+@pytest.mark.parametrize("logged", ["canonical", "as sent", "legacy"])
+def test_a_retry_is_recognised_however_either_was_spelled_and_a_changed_body_conflicts(
+    ctx: _Memory, logged: str
 ) -> None:
     batch = BatchCreate.model_validate(_body(ctx, 1))
+    sent = json.dumps(_body(ctx, 1), indent=1)
     with ctx.stores.write() as store:
-        if legacy:  # logged by an older version of the service
+        if logged == "legacy":  # logged by an older version: sorted keys and their digest
             network_id, _ = store.current_network()
+            text = json.dumps(batch.model_dump(mode="json"), sort_keys=True)
             assert store.log_batch(
                 vehicle_id="v",
                 seq=1,
-                digest=legacy_digest_of(batch),
-                body=json.dumps(batch.model_dump(mode="json"), sort_keys=True),
+                digest=hashlib.sha256(text.encode()).hexdigest(),
+                body=text,
                 network_id=network_id,
                 event_time=batch.event_time,
                 n_observations=1,
             )
         else:
-            assert not ingest(store, ctx, "v", batch).duplicate
-    with ctx.stores.write() as store:
-        again = ingest(store, ctx, "v", batch)
-    assert again.duplicate and again.observations == 1
-    changed = BatchCreate.model_validate(_body(ctx, 1, pedestrians=3))
+            body = sent if logged == "as sent" else None
+            assert not ingest(store, ctx, "v", batch, text=body).duplicate
+    with ctx.stores.read() as store:
+        entry = store.batch("v", 1)
+    assert entry is not None
+    if logged != "legacy":
+        assert entry[2] == (sent if logged == "as sent" else canonical_text(batch))
+    for again_body in (None, sent, json.dumps(_body(ctx, 1))):
+        with ctx.stores.write() as store:
+            again = ingest(store, ctx, "v", batch, text=again_body)
+        assert again.duplicate and again.observations == 1
+    changed = _body(ctx, 1, pedestrians=3)
     with pytest.raises(Conflict), ctx.stores.write() as store:
-        ingest(store, ctx, "v", changed)
+        ingest(
+            store,
+            ctx,
+            "v",
+            BatchCreate.model_validate(changed),
+            text=json.dumps(changed, indent=1),
+        )
 
 
 def test_a_rejected_batch_leaves_its_seq_free(ctx: _Memory) -> None:

@@ -8,6 +8,7 @@ what replaying the log gives (and what the client-side sums of the accepted batc
 from __future__ import annotations
 
 import itertools
+import json
 import random
 from typing import Any
 
@@ -19,7 +20,7 @@ from sqlalchemy import create_engine, delete, select, update
 
 from app import cli
 from app.db import create_db_engine, create_session_factory
-from app.models import HailCount, LinkStat, NodeStat
+from app.models import Batch, HailCount, LinkStat, NodeStat
 from app.observations.rebuild import Rebuild, rebuild
 from app.settings import Settings
 from tests.conftest import register
@@ -249,3 +250,37 @@ def test_check_reports_tampering_and_rebuild_repairs_it(
     assert _post(client, vid, auth, body).status_code == 200
     assert stored_totals(database_url).pedestrians[links[0]] == good.pedestrians[links[0]] + 4
     assert cli.main(["db", "rebuild", "--check"]) == 0
+
+
+def test_bodies_are_logged_as_sent_and_rebuild_however_they_were_spelled(
+    client: TestClient, settings: Settings, database_url: str
+) -> None:
+    nodes, links = _ids(client)
+    vid, auth = register(client)
+    headers = {**auth, "content-type": "application/json"}
+    item = {"link": links[0], "pedestrians": 3, "window_s": 2.0, "time": 1.0}
+    sent = [
+        json.dumps({"seq": 1, "event_time": 1.0, "link_counts": [item]}, indent=2).encode(),
+        # Only json.loads takes a byte order mark: accepted the way FastAPI accepts it.
+        b"\xef\xbb\xbf" + json.dumps({"seq": 2, "event_time": 2.0, "link_counts": [item]}).encode(),
+        json.dumps(
+            {"event_time": 3.0, "seq": 3, "pickups": [{"node": nodes[1], "time": 3}]}
+        ).encode(),
+    ]
+    for body in sent:
+        r = client.post(f"/v1/vehicles/{vid}/observations", content=body, headers=headers)
+        assert r.status_code == 200, r.text
+    # A retry spelled differently is the same batch; a different body under its seq is not.
+    respelled = json.dumps({"seq": 1, "link_counts": [item], "event_time": 1}).encode()
+    r = client.post(f"/v1/vehicles/{vid}/observations", content=respelled, headers=headers)
+    assert r.status_code == 200 and r.json()["duplicate"], r.text
+    changed = json.dumps({"seq": 1, "event_time": 1.0}).encode()
+    r = client.post(f"/v1/vehicles/{vid}/observations", content=changed, headers=headers)
+    assert r.status_code == 409, r.text
+    engine = create_engine(database_url)
+    with engine.connect() as conn:
+        logged = conn.execute(select(Batch.body).order_by(Batch.id)).scalars().all()
+    engine.dispose()
+    assert [body.encode() for body in logged] == sent
+    report = _rebuild(database_url, settings)
+    assert report.batches == 3 and report.differences == []
