@@ -120,12 +120,14 @@ class GroupCommit:
             group: list[_Queued[Any]] = []
             try:
                 async with self.gate.turn():
-                    group = [state.waiting.popleft() for _ in range(self._take(state))]
+                    taken = min(len(state.waiting), self.max_group)
+                    group = [state.waiting.popleft() for _ in range(taken)]
                     if not group:
                         return
                     outcomes = await anyio.to_thread.run_sync(self._commit, group)
             except Unavailable as error:
-                # No turn came: every job waiting now has waited since this drainer began to.
+                # No turn came in time: the writer is overloaded.  Shed every waiting job (each
+                # gets the 503; none was done) rather than queue more behind them.
                 while state.waiting:
                     _deliver(state.waiting.popleft(), (False, error))
                 return
@@ -135,9 +137,6 @@ class GroupCommit:
                 raise
             for queued, outcome in zip(group, outcomes, strict=True):
                 _deliver(queued, outcome)
-
-    def _take(self, state: _LoopState) -> int:
-        return min(len(state.waiting), self.max_group)
 
     def _commit(self, group: list[_Queued[Any]]) -> list[tuple[bool, Any]]:
         """Run `group` in one transaction (on a worker thread); (ok, result or error) each."""
