@@ -250,6 +250,24 @@ _MOVE = (
     )
 )
 _MOVE_XY = _MOVE.values(x=bindparam("b_x"), y=bindparam("b_y"))
+_VEHICLE_BY_ID = _VEHICLE.where(Vehicle.id == bindparam("b_id"))
+# The statements of position reports and assignment reads, compiled once (see Precompiled).
+_P_VEHICLE = Precompiled(_VEHICLE_BY_ID)
+# FOR NO KEY UPDATE: the lock the UPDATE takes anyway; a plain FOR UPDATE would conflict with
+# the key-share lock that inserting a batch (its foreign key) holds.  A no-op on SQLite, whose
+# writers are serialized.
+_P_VEHICLE_FOR_UPDATE = Precompiled(_VEHICLE_BY_ID.with_for_update(key_share=True))
+_P_VEHICLES = Precompiled(_VEHICLE.order_by(Vehicle.id))
+_P_MOVE = Precompiled(_MOVE)
+_P_MOVE_XY = Precompiled(_MOVE_XY)
+_P_PLACED = Precompiled(
+    select(func.count()).select_from(Vehicle).where(Vehicle.node_index.is_not(None))
+)
+_P_FREE_PLACED = Precompiled(
+    select(func.count())
+    .select_from(Vehicle)
+    .where(Vehicle.node_index.is_not(None), Vehicle.state == bindparam("b_free"))
+)
 # Statistics rows are added to with one driver ``executemany``: SQLAlchemy's per-row parameter
 # processing would cost more than the statements themselves.
 _LINKS = Precompiled(
@@ -297,23 +315,45 @@ _ORDER_COLUMNS = (
 )
 
 
+_P_ORDER = Precompiled(select(*_ORDER_COLUMNS).where(Assignment.vehicle_id == bindparam("b_id")))
+_P_ORDERS = Precompiled(select(*_ORDER_COLUMNS))
+_PLAN_COLUMNS = (
+    PlanRecord.id,
+    PlanRecord.network_id,
+    PlanRecord.horizon,
+    PlanRecord.status,
+    PlanRecord.planner,
+    PlanRecord.eta,
+    PlanRecord.vehicles,
+    PlanRecord.objective,
+    PlanRecord.compute_ms,
+    PlanRecord.n_vehicles,
+    PlanRecord.claimed_at,
+)
+_P_PLAN = Precompiled(
+    select(*_PLAN_COLUMNS).where(
+        PlanRecord.network_id == bindparam("b_net"), PlanRecord.horizon == bindparam("b_horizon")
+    )
+)
+
+
 def _order(row: Any) -> OrderRow:
     return OrderRow(row[0], row[1], row[2], row[3], tuple(json.loads(row[4])), row[5])
 
 
-def _plan(p: PlanRecord) -> PlanRow:
+def _plan(row: Any) -> PlanRow:
     return PlanRow(
-        id=p.id,
-        network_id=p.network_id,
-        horizon=p.horizon,
-        status=p.status,
-        planner=p.planner,
-        eta=p.eta,
-        vehicles=tuple(json.loads(p.vehicles)),
-        objective=p.objective,
-        compute_ms=p.compute_ms,
-        n_vehicles=p.n_vehicles,
-        claimed_at=p.claimed_at,
+        id=row[0],
+        network_id=row[1],
+        horizon=row[2],
+        status=row[3],
+        planner=row[4],
+        eta=row[5],
+        vehicles=tuple(json.loads(row[6])),
+        objective=row[7],
+        compute_ms=row[8],
+        n_vehicles=row[9],
+        claimed_at=row[10],
     )
 
 
@@ -453,13 +493,8 @@ class SqlStore:
         self._conn.execute(_BUMP_FLEET)
 
     def vehicle(self, vehicle_id: str, *, for_update: bool = False) -> VehicleRow | None:
-        stmt = _VEHICLE.where(Vehicle.id == vehicle_id)
-        if for_update:
-            # FOR NO KEY UPDATE: the lock the UPDATE takes anyway; a plain FOR UPDATE would
-            # conflict with the key-share lock that inserting a batch (its foreign key) holds.
-            # A no-op on SQLite, whose writers are serialized.
-            stmt = stmt.with_for_update(key_share=True)
-        row = self._conn.execute(stmt).first()
+        statement = _P_VEHICLE_FOR_UPDATE if for_update else _P_VEHICLE
+        row = statement.execute(self._conn, {"b_id": vehicle_id}).first()
         return None if row is None else VehicleRow(*row)
 
     def move_vehicle(
@@ -482,43 +517,31 @@ class SqlStore:
         }
         if x is not None and y is not None:
             params.update(b_x=x, b_y=y)
-            self._conn.execute(_MOVE_XY, params)
+            _P_MOVE_XY.execute(self._conn, params)
         else:
-            self._conn.execute(_MOVE, params)
+            _P_MOVE.execute(self._conn, params)
         # ORM objects of this vehicle loaded earlier are behind the row now.
         for obj in list(self.session.identity_map.values()):
             if isinstance(obj, Vehicle) and obj.id == vehicle_id:
                 self.session.expire(obj)
 
     def vehicles(self) -> list[VehicleRow]:
-        return [VehicleRow(*row) for row in self._conn.execute(_VEHICLE.order_by(Vehicle.id))]
+        return [VehicleRow(*row) for row in _P_VEHICLES.execute(self._conn).all()]
 
     def free_placed_count(self) -> int:
-        return int(
-            self._conn.execute(
-                select(func.count())
-                .select_from(Vehicle)
-                .where(Vehicle.node_index.is_not(None), Vehicle.state == "free")
-            ).scalar_one()
-        )
+        return int(_P_FREE_PLACED.execute(self._conn, {"b_free": "free"}).scalar_one())
 
     def placed_count(self) -> int:
-        return int(
-            self._conn.execute(
-                select(func.count()).select_from(Vehicle).where(Vehicle.node_index.is_not(None))
-            ).scalar_one()
-        )
+        return int(_P_PLACED.execute(self._conn).scalar_one())
 
     # -- assignments
 
     def order(self, vehicle_id: str) -> OrderRow | None:
-        row = self._conn.execute(
-            select(*_ORDER_COLUMNS).where(Assignment.vehicle_id == vehicle_id)
-        ).first()
+        row = _P_ORDER.execute(self._conn, {"b_id": vehicle_id}).first()
         return None if row is None else _order(row)
 
     def orders(self) -> dict[str, OrderRow]:
-        return {row[0]: _order(row) for row in self._conn.execute(select(*_ORDER_COLUMNS))}
+        return {row[0]: _order(row) for row in _P_ORDERS.execute(self._conn).all()}
 
     def put_order(self, order: OrderRow) -> None:
         values = {
@@ -549,12 +572,8 @@ class SqlStore:
     # -- plans
 
     def plan(self, network_id: int, horizon: int) -> PlanRow | None:
-        record = self.session.scalars(
-            select(PlanRecord).where(
-                PlanRecord.network_id == network_id, PlanRecord.horizon == horizon
-            )
-        ).first()
-        return None if record is None else _plan(record)
+        row = _P_PLAN.execute(self._conn, {"b_net": network_id, "b_horizon": horizon}).first()
+        return None if row is None else _plan(row)
 
     def claim_plan(
         self, network_id: int, horizon: int, planner: str, eta: float | None, *, now: float
