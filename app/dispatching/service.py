@@ -38,7 +38,7 @@ from app.errors import Invalid, NotFound
 from app.settings import Settings
 from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
 
-__all__ = ["Dispatcher", "beliefs_of"]
+__all__ = ["Dispatcher", "beliefs_of", "replan_due"]
 
 # A claim older than this (wall-clock seconds) is taken to be a dead worker's.
 _TAKEOVER_S = 10.0
@@ -53,6 +53,25 @@ def beliefs_of(settings: Settings, stats: Stats) -> Beliefs:
         node_a=s.prior_fraction_a + stats.customers,
         node_b=s.prior_fraction_b + stats.non_customers,
     )
+
+
+def replan_due(planned: int, placed: int) -> bool:
+    """Whether a horizon's plan, made when `planned` vehicles had a position, is made again now
+    that `placed` have one: once the fleet has grown by a quarter (and at least one vehicle).
+
+    A fleet that comes online one shuttle at a time then costs a number of plans per horizon
+    that grows with the logarithm of its size, not with its size (200 shuttles: 20 plans, not
+    200); up to five vehicles every newcomer is planned for.  Vehicles beyond the plan explore
+    until it is made again.
+
+    Examples
+    --------
+    >>> [n for n in range(1, 20) if replan_due(n - 1, n)]
+    [1, 2, 3, 4, 5]
+    >>> replan_due(5, 6), replan_due(5, 7)
+    (False, True)
+    """
+    return placed >= planned + max(1, math.ceil(planned / 4))
 
 
 class Dispatcher:
@@ -90,7 +109,7 @@ class Dispatcher:
                 if (
                     plan is not None
                     and plan.status == "done"
-                    and store.placed_count() <= plan.n_vehicles
+                    and not replan_due(plan.n_vehicles, store.placed_count())
                 ):
                     return plan, network_id, net, horizon
             if plan is not None and plan.status == "done":

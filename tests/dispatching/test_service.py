@@ -82,3 +82,26 @@ def test_a_claim_left_by_a_dead_worker_is_taken_over(client: TestClient) -> None
         row = store.plan(network_id, 0)
         assert row is not None and row.status == "done"
         assert row.claimed_at is not None and row.claimed_at > time.time() - 30
+
+
+def test_a_growing_fleet_is_planned_for_again_once_it_has_grown_by_a_quarter(
+    client: TestClient,
+) -> None:
+    runtime = client.app.state.runtime  # type: ignore[attr-defined]
+    nodes = [n["id"] for n in client.get("/v1/network").json()["nodes"]]
+
+    def plans() -> float:
+        value = runtime.metrics.registry.get_sample_value("hailfleet_planning_seconds_count")
+        return 0.0 if value is None else value
+
+    made = []
+    for i in range(12):
+        vid, auth = register(client, f"v{i}")
+        _report(client, vid, auth, 1, nodes[i], 1.0 + i)
+        before = plans()
+        r = client.get(f"/v1/vehicles/{vid}/assignment", headers=auth)
+        assert r.status_code == 200, r.text
+        if plans() > before:
+            made.append(i + 1)
+    # Placed vehicles at each plan: every newcomer up to five, then a quarter more each time.
+    assert made == [1, 2, 3, 4, 5, 7, 9, 12]
