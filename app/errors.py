@@ -147,15 +147,23 @@ async def _validation_handler(_request: Request, exc: Exception) -> JSONResponse
     assert isinstance(exc, RequestValidationError)
     errors = exc.errors()
     first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
-    raw = [str(p) for p in first.get("loc", ())]
-    loc = [p for p in raw if p not in ("body", "query", "path")]
+    loc = tuple(first.get("loc", ()))
     # A body that is not JSON, or not an object at all, is the body's fault.
     if first.get("type") == "json_invalid":
         field: str | None = "body"
     else:
-        field = ".".join(loc) or (raw[0] if raw else None)
+        field = _field_path(loc) or (str(loc[0]) if loc else None)
     message = "; ".join(_describe(e) for e in errors[:5])
     return JSONResponse(_body(Invalid.code, message, field), status_code=422)
+
+
+def _field_path(loc: tuple[Any, ...]) -> str:
+    """A validation error's location as the services spell fields: ``link_counts[0].time``
+    (list positions in brackets), without the request part (``body``, ``query``, ``path``)."""
+    path = ""
+    for part in loc[1:] if loc and loc[0] in ("body", "query", "path") else loc:
+        path += f"[{part}]" if isinstance(part, int) else f".{part}" if path else str(part)
+    return path
 
 
 def _describe(error: Any) -> str:
@@ -163,7 +171,7 @@ def _describe(error: Any) -> str:
         at = error.get("loc", ())[-1:]
         detail = (error.get("ctx") or {}).get("error", "")
         return f"body: malformed JSON at character {at[0] if at else 0}: {detail}".rstrip(": ")
-    where = ".".join(str(p) for p in error.get("loc", ()) if p != "body") or "body"
+    where = _field_path(tuple(error.get("loc", ()))) or "body"
     return f"{where}: {error.get('msg')}"
 
 

@@ -106,10 +106,10 @@ def _broken(change: str) -> dict[str, Any]:
         ("self-loop", "network", "link 'r1->r1' is a self-loop"),
         ("not-strongly-connected", "network", "not strongly connected"),
         ("duplicate-link", "network", "duplicate link id 'r0->r1'"),
-        ("negative-length", "links.2.length", "links.2.length"),
-        ("unknown-kind", "links.2.kind", "links.2.kind"),
+        ("negative-length", "links[2].length", "links[2].length"),
+        ("unknown-kind", "links[2].kind", "links[2].kind"),
         ("one-node", "nodes", "nodes"),
-        ("extra-field", "nodes.0.z", "nodes.0.z"),
+        ("extra-field", "nodes[0].z", "nodes[0].z"),
         ("nul-in-name", "name", "name"),
     ],
 )
@@ -135,7 +135,7 @@ def test_a_nan_coordinate_is_refused(client: TestClient, admin: dict[str, str]) 
         "/v1/network", content=text, headers={**admin, "content-type": "application/json"}
     )
     assert r.status_code == 422
-    assert r.json()["field"] == "nodes.0.x"
+    assert r.json()["field"] == "nodes[0].x"
     assert client.get("/v1/network").json()["id"] == 1
 
 

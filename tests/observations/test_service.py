@@ -94,11 +94,11 @@ def test_invalid_values_name_the_field(client: TestClient) -> None:
     cases = [
         (
             {"link_counts": [{"link": links[0], "pedestrians": -1, "window_s": 1, "time": 1}]},
-            "link_counts.0.pedestrians",
+            "link_counts[0].pedestrians",
         ),
         (
             {"link_counts": [{"link": links[0], "pedestrians": 1, "window_s": 0, "time": 1}]},
-            "link_counts.0.window_s",
+            "link_counts[0].window_s",
         ),
         (
             {
