@@ -16,9 +16,12 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import (
+    ARRAY,
+    BigInteger,
     Connection,
     CursorResult,
     Dialect,
+    any_,
     bindparam,
     case,
     delete,
@@ -286,6 +289,41 @@ _NODES = Precompiled(
         non_customers=NodeStat.non_customers + bindparam("b_2"),
     )
 )
+
+
+def _pg_bulk_add(
+    table: Any, index: Any, first: Any, second: Any
+) -> tuple[Precompiled, Precompiled]:
+    """PostgreSQL statements adding arrays of increments to a statistics table in one go: a
+    lock of the rows in index order (concurrent writers then lock them in the same order, so
+    they cannot deadlock), then one ``UPDATE ... FROM unnest(...)``.  psycopg's ``executemany``
+    costs about 30 us of Python per row."""
+    arrays = {name: bindparam(name, type_=ARRAY(BigInteger)) for name in ("b_i", "b_1", "b_2")}
+    lock = (
+        select(index)
+        .where(table.c.network_id == bindparam("b_net"), index == any_(arrays["b_i"]))
+        .order_by(index)
+        .with_for_update(key_share=True)
+    )
+    d = select(
+        func.unnest(arrays["b_i"]).label("i"),
+        func.unnest(arrays["b_1"]).label("a"),
+        func.unnest(arrays["b_2"]).label("b"),
+    ).subquery("d")
+    add = (
+        update(table)
+        .where(table.c.network_id == bindparam("b_net"), index == d.c.i)
+        .values({first: first + d.c.a, second: second + d.c.b})
+    )
+    return Precompiled({"postgresql": lock}), Precompiled({"postgresql": add})
+
+
+_PG_LINKS = _pg_bulk_add(
+    LinkStat.__table__, LinkStat.link_index, LinkStat.pedestrians, LinkStat.window_us
+)
+_PG_NODES = _pg_bulk_add(
+    NodeStat.__table__, NodeStat.node_index, NodeStat.customers, NodeStat.non_customers
+)
 _BATCH_COLUMNS = (
     "vehicle_id",
     "seq",
@@ -425,22 +463,26 @@ class SqlStore:
 
     def add_stats(self, network_id: int, delta: Delta) -> None:
         conn = self._conn
-        for updates, first, second in (
-            (_LINKS, delta.link_pedestrians, delta.link_window_us),
-            (_NODES, delta.node_customers, delta.node_non_customers),
+        postgres = self._dialect() == "postgresql"
+        for updates, bulk, first, second in (
+            (_LINKS, _PG_LINKS, delta.link_pedestrians, delta.link_window_us),
+            (_NODES, _PG_NODES, delta.node_customers, delta.node_non_customers),
         ):
             # Rows in index order: concurrent writers lock them in the same order (PostgreSQL).
             rows = sorted(first.keys() | second.keys())
-            if rows:
-                updates.executemany_columns(
-                    conn,
-                    {
-                        "b_i": rows,
-                        "b_1": [first[i] for i in rows],
-                        "b_2": [second[i] for i in rows],
-                    },
-                    b_net=network_id,
-                )
+            if not rows:
+                continue
+            columns = {
+                "b_i": rows,
+                "b_1": [first[i] for i in rows],
+                "b_2": [second[i] for i in rows],
+            }
+            if postgres:
+                lock, add = bulk
+                lock.execute(conn, {"b_net": network_id, "b_i": rows})
+                add.execute(conn, {"b_net": network_id, **columns})
+            else:
+                updates.executemany_columns(conn, columns, b_net=network_id)
         insert_ = postgresql.insert if self._dialect() == "postgresql" else sqlite.insert
         for (node, horizon), served in sorted(delta.hails.items()):
             stmt = insert_(HailCount).values(
