@@ -23,7 +23,6 @@ import anyio.to_thread
 from anyio.lowlevel import RunVar
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.errors import Unavailable
 from app.store.sql import SqlStore
 
 if TYPE_CHECKING:
@@ -107,7 +106,7 @@ class GroupCommit:
         if len(state.drainers) < self.gate.slots:
             task = asyncio.get_running_loop().create_task(self._drain(state))
             state.drainers.add(task)
-            task.add_done_callback(state.drainers.discard)
+            task.add_done_callback(state.drainers.discard)  # also if it never ran
         try:
             # Shielded: a cancelled request's job may be running already; it finishes anyway.
             return await asyncio.shield(future)
@@ -116,27 +115,35 @@ class GroupCommit:
             raise
 
     async def _drain(self, state: _LoopState) -> None:
-        while state.waiting:
-            group: list[_Queued[Any]] = []
-            try:
-                async with self.gate.turn():
-                    taken = min(len(state.waiting), self.max_group)
-                    group = [state.waiting.popleft() for _ in range(taken)]
+        try:
+            while state.waiting:
+                group: list[_Queued[Any]] = []
+                try:
+                    async with self.gate.turn():
+                        taken = min(len(state.waiting), self.max_group)
+                        group = [state.waiting.popleft() for _ in range(taken)]
+                        if not group:  # another drainer took them
+                            return
+                        outcomes = await anyio.to_thread.run_sync(self._commit, group)
+                except Exception as error:
                     if not group:
+                        # No turn came in time (Unavailable: the writer is overloaded) or the
+                        # gate broke: shed every waiting job (each gets the error; none was
+                        # done) rather than queue more behind them.
+                        while state.waiting:
+                            _deliver(state.waiting.popleft(), (False, error))
                         return
-                    outcomes = await anyio.to_thread.run_sync(self._commit, group)
-            except Unavailable as error:
-                # No turn came in time: the writer is overloaded.  Shed every waiting job (each
-                # gets the 503; none was done) rather than queue more behind them.
-                while state.waiting:
-                    _deliver(state.waiting.popleft(), (False, error))
-                return
-            except BaseException as error:  # the drainer itself was cancelled or broke
-                for queued in group:
-                    _deliver(queued, (False, error))
-                raise
-            for queued, outcome in zip(group, outcomes, strict=True):
-                _deliver(queued, outcome)
+                    outcomes = [(False, error)] * len(group)  # _commit itself broke
+                except BaseException as error:  # cancelled: the loop is shutting down
+                    for queued in group:
+                        _deliver(queued, (False, error))
+                    raise
+                for queued, outcome in zip(group, outcomes, strict=True):
+                    _deliver(queued, outcome)
+        finally:
+            # Before the task ends, with no await since the last look at the queue: a job
+            # queued after that look finds a free drainer slot and starts its own drainer.
+            state.drainers.discard(asyncio.current_task())
 
     def _commit(self, group: list[_Queued[Any]]) -> list[tuple[bool, Any]]:
         """Run `group` in one transaction (on a worker thread); (ok, result or error) each."""

@@ -25,7 +25,7 @@ from fastapi.routing import APIRoute
 from fastapi.security import HTTPBearer
 from pydantic import BaseModel, ValidationError
 from starlette.exceptions import HTTPException
-from starlette.requests import Request
+from starlette.requests import ClientDisconnect, Request
 from starlette.responses import Response
 
 __all__ = ["DirectRoute"]
@@ -111,7 +111,11 @@ def _bearer_scheme(hint: Any) -> HTTPBearer | None:
 
 def _json_body(model: type[BaseModel]) -> Binder:
     async def bind(request: Request) -> BaseModel:
-        body = await request.body()
+        try:
+            body = await request.body()
+        except ClientDisconnect as error:  # as FastAPI answers it (to nobody)
+            detail = "There was an error parsing the body"
+            raise HTTPException(status_code=400, detail=detail) from error
         if body and _is_json(request.headers.get("content-type")):
             try:
                 return model.model_validate_json(body)
@@ -155,7 +159,7 @@ def _as_fastapi_would(model: type[BaseModel], body: bytes, content_type: str | N
                 "ctx": {"error": error.msg},
             }
             raise RequestValidationError([decode], body=error.doc) from error
-        except ValueError as error:  # not UTF-8
+        except Exception as error:  # not UTF-8, nested too deep for json.loads, ...
             detail = "There was an error parsing the body"
             raise HTTPException(status_code=400, detail=detail) from error
     try:

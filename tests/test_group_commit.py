@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -41,14 +42,14 @@ def _names(factory: sessionmaker[Session]) -> list[str]:
         return sorted(session.scalars(select(Vehicle.id)))
 
 
-Trace = list[tuple[str, int]]
+Trace = list[tuple[str, SqlStore]]  # the store object itself: its id is reused once freed
 
 
 def _register(name: str, trace: Trace, *, fail: bool = False) -> Callable[[SqlStore], str]:
     """A job that adds vehicle `name` (and then fails, if asked), noting its transaction."""
 
     def job(store: SqlStore) -> str:
-        trace.append((name, id(store)))
+        trace.append((name, store))
         store.add_vehicle(name, name, "0" * 64)
         if fail:
             raise Invalid(f"{name} refused", field="name")
@@ -79,7 +80,7 @@ async def _together(
 def _groups(trace: Trace) -> list[list[str]]:
     groups: dict[int, list[str]] = {}
     for name, store in trace:
-        groups.setdefault(store, []).append(name)
+        groups.setdefault(id(store), []).append(name)
     return list(groups.values())
 
 
@@ -216,3 +217,55 @@ def test_transactions_are_shared_only_on_sqlite(database_url: str) -> None:
     shared = runtime.engine.dialect.name == "sqlite"
     assert runtime.group_commit.max_group == (runtime.settings.group_commit_max if shared else 1)
     runtime.engine.dispose()
+
+
+def test_a_job_queued_as_the_last_drainer_finishes_still_runs(sqlite_url: str) -> None:
+    """The drainer leaves the set before it ends: no loop turn in which a new job would find
+    the only slot taken by a drainer that will never look at the queue again."""
+    engine = create_db_engine(sqlite_url)
+    gc = _group_commit(create_session_factory(engine), max_group=8)
+    trace: Trace = []
+
+    async def main() -> None:
+        first = asyncio.ensure_future(gc.run(_register("a", trace)))
+        state = gc._loop_state()
+        while not first.done():  # one loop turn at a time
+            await asyncio.sleep(0)
+            assert not any(d.done() for d in state.drainers), "a finished drainer holds a slot"
+        with anyio.fail_after(5.0):
+            assert await gc.run(_register("b", trace)) == "b"
+
+    anyio.run(main)
+    engine.dispose()
+
+
+def test_a_broken_transaction_fails_its_group_and_the_queue_goes_on(sqlite_url: str) -> None:
+    engine = create_db_engine(sqlite_url)
+    broken = {"on": True}
+
+    class Flaky(Session):
+        """The first transaction cannot commit, nor roll back."""
+
+        def commit(self) -> None:
+            if broken["on"]:
+                raise OperationalError("COMMIT", (), Exception("disk I/O error"))
+            super().commit()
+
+        def rollback(self) -> None:
+            if broken["on"]:
+                broken["on"] = False
+                raise OperationalError("ROLLBACK", (), Exception("disk I/O error"))
+            super().rollback()
+
+    gc = _group_commit(sessionmaker(engine, class_=Flaky), max_group=1)
+    trace: Trace = []
+
+    async def main() -> list[tuple[bool, Any]]:
+        with anyio.fail_after(5.0):  # b waits behind a's broken group, and is not stranded
+            return await _together(gc, [_register("a", trace), _register("b", trace)])
+
+    outcomes = anyio.run(main)
+    assert not outcomes[0][0] and "ROLLBACK" in str(outcomes[0][1])
+    assert outcomes[1] == (True, "b")
+    assert _names(create_session_factory(engine)) == ["b"]
+    engine.dispose()

@@ -56,7 +56,9 @@ _bodies = st.one_of(
     _valid.map(lambda d: json.dumps(d).encode()),
     _valid.map(lambda d: json.dumps(d).encode()[:-1]),  # cut short
     st.binary(max_size=20),
-    st.sampled_from([b"", b"null", b"[]", b'"x"', b"\xc9\x16", b'{"seq": NaN}', b"{}"]),
+    st.sampled_from(
+        [b"", b"null", b"[]", b'"x"', b"\xc9\x16", b'{"seq": NaN}', b"{}", b"[" * 5000]
+    ),
     st.recursive(
         st.none() | st.booleans() | st.integers() | st.text(max_size=5),
         lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner),
@@ -92,6 +94,14 @@ def test_every_request_gets_the_answer_the_ordinary_route_gives(
     body: bytes, content_type: str | None, auth: str | None
 ) -> None:
     assert _ask(DIRECT, body, content_type, auth) == _ask(PLAIN, body, content_type, auth)
+
+
+def test_a_body_nested_too_deep_for_json_loads_is_400_as_fastapi_answers_it() -> None:
+    for body in (b"[" * 5000, b'{"seq": ' + b"[" * 5000):
+        assert _ask(DIRECT, body, "application/json", None)[0] == 400
+        assert _ask(DIRECT, body, "application/json", None) == _ask(
+            PLAIN, body, "application/json", None
+        )
 
 
 def test_a_valid_body_binds_every_parameter() -> None:

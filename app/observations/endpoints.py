@@ -42,9 +42,13 @@ async def post_observations(
     # serialized once here (``response_model`` documents it) rather than validated again.
     runtime = runtime_of(request)
 
-    # Logged as sent (the body was validated from these bytes; Starlette keeps them).
+    # Logged as sent (the body was validated from these bytes; Starlette keeps them) when it
+    # is UTF-8 text; else (e.g. UTF-16, which json.loads takes) as its canonical JSON.  UTF-8
+    # JSON never holds a NUL byte; UTF-16 and UTF-32 without a byte order mark can pass for
+    # UTF-8 full of them, which PostgreSQL's text refuses.
+    raw = await request.body()
     try:
-        text: str | None = (await request.body()).decode()
+        text: str | None = None if b"\x00" in raw else raw.decode()
     except UnicodeDecodeError:
         text = None
 

@@ -284,3 +284,24 @@ def test_bodies_are_logged_as_sent_and_rebuild_however_they_were_spelled(
     assert [body.encode() for body in logged] == sent
     report = _rebuild(database_url, settings)
     assert report.batches == 3 and report.differences == []
+
+
+def test_a_body_in_utf16_is_logged_as_its_canonical_json(
+    client: TestClient, settings: Settings, database_url: str
+) -> None:
+    _nodes, links = _ids(client)
+    vid, auth = register(client)
+    item = {"link": links[0], "pedestrians": 3, "window_s": 2.0, "time": 1.0}
+    body = json.dumps({"seq": 1, "event_time": 1.0, "link_counts": [item]})
+    r = client.post(
+        f"/v1/vehicles/{vid}/observations",
+        content=body.encode("utf-16-le"),  # no byte order mark: NUL bytes that decode as UTF-8
+        headers={**auth, "content-type": "application/json"},
+    )
+    assert r.status_code == 200, r.text
+    engine = create_engine(database_url)
+    with engine.connect() as conn:
+        logged = conn.execute(select(Batch.body)).scalar_one()
+    engine.dispose()
+    assert "\x00" not in logged and json.loads(logged)["link_counts"][0]["link"] == links[0]
+    assert _rebuild(database_url, settings).differences == []
