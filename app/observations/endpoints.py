@@ -56,4 +56,6 @@ async def post_observations(
         return service.ingest(store, runtime, vid, body, text=text)
 
     ack = await as_vehicle(runtime, vehicle_id, credentials, work)
+    if not ack.duplicate:  # counted once committed (a group's commit can still fail)
+        runtime.metrics.observations.inc(ack.observations)
     return Response(ack.model_dump_json(), media_type="application/json")

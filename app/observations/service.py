@@ -29,7 +29,8 @@ def ingest(
 
     The batch is logged first (a retry finds its (vehicle, seq) taken, the one extra read is
     on that path), then validated, then applied: any error undoes the whole transaction, log
-    entry included, and the caller's transaction makes the writes one unit.
+    entry included, and the caller's transaction makes the writes one unit.  The caller counts
+    the observations of a new batch in ``ctx.metrics`` once its transaction has committed.
 
     Parameters
     ----------
@@ -85,7 +86,6 @@ def ingest(
     store.add_stats(network_id, delta)
     changed = _apply_state(store, vehicle_id, delta, net.link_destination)
     clock = store.advance(batch.event_time, fleet_changed=changed)
-    ctx.metrics.observations.inc(delta.observations)
     return BatchAck(seq=batch.seq, duplicate=False, observations=delta.observations, clock=clock)
 
 

@@ -214,3 +214,20 @@ def test_pickups_count_hails_and_free_slots_are_refilled(client: TestClient) -> 
     other = client.get(f"/v1/vehicles/{b}/assignment", headers=auth_b).json()
     if plan["vehicles"]:
         assert other["kind"] == "wait" and other["node"] in plan["vehicles"]
+
+
+def test_the_ingest_counter_counts_each_committed_observation_once(client: TestClient) -> None:
+    nodes, links = _ids(client)
+    vid, auth = register(client)
+    registry = client.app.state.runtime.metrics.registry  # type: ignore[attr-defined]
+
+    def counted() -> float:
+        return registry.get_sample_value("hailfleet_observations_ingested_total") or 0.0
+
+    url = f"/v1/vehicles/{vid}/observations"
+    assert client.post(url, json=_batch(1, links[0], nodes[0]), headers=auth).status_code == 200
+    assert counted() == 3  # a link count, a node observation, a status
+    assert client.post(url, json=_batch(1, links[0], nodes[0]), headers=auth).json()["duplicate"]
+    bad = _batch(2, "nowhere", nodes[0])
+    assert client.post(url, json=bad, headers=auth).status_code == 422
+    assert counted() == 3
