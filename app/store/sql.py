@@ -263,14 +263,9 @@ _P_VEHICLE_FOR_UPDATE = Precompiled(_VEHICLE_BY_ID.with_for_update(key_share=Tru
 _P_VEHICLES = Precompiled(_VEHICLE.order_by(Vehicle.id))
 _P_MOVE = Precompiled(_MOVE)
 _P_MOVE_XY = Precompiled(_MOVE_XY)
-_P_PLACED = Precompiled(
-    select(func.count()).select_from(Vehicle).where(Vehicle.node_index.is_not(None))
-)
-_P_FREE_PLACED = Precompiled(
-    select(func.count())
-    .select_from(Vehicle)
-    .where(Vehicle.node_index.is_not(None), Vehicle.state == bindparam("b_free"))
-)
+_PLACED = select(func.count()).select_from(Vehicle).where(Vehicle.node_index.is_not(None))
+_P_PLACED = Precompiled(_PLACED)
+_P_FREE_PLACED = Precompiled(_PLACED.where(Vehicle.state == "free"))
 # Statistics rows are added to with one driver ``executemany``: SQLAlchemy's per-row parameter
 # processing would cost more than the statements themselves.
 _LINKS = Precompiled(
@@ -571,7 +566,7 @@ class SqlStore:
         return [VehicleRow(*row) for row in _P_VEHICLES.execute(self._conn).all()]
 
     def free_placed_count(self) -> int:
-        return int(_P_FREE_PLACED.execute(self._conn, {"b_free": "free"}).scalar_one())
+        return int(_P_FREE_PLACED.execute(self._conn).scalar_one())
 
     def placed_count(self) -> int:
         return int(_P_PLACED.execute(self._conn).scalar_one())
