@@ -31,6 +31,7 @@ from starlette.responses import Response
 __all__ = ["DirectRoute"]
 
 Binder = Callable[[Request], Awaitable[Any]]
+_UNPARSABLE = "There was an error parsing the body"  # FastAPI's 400 detail
 
 
 class DirectRoute(APIRoute):
@@ -114,14 +115,14 @@ def _json_body(model: type[BaseModel]) -> Binder:
         try:
             body = await request.body()
         except ClientDisconnect as error:  # as FastAPI answers it (to nobody)
-            detail = "There was an error parsing the body"
-            raise HTTPException(status_code=400, detail=detail) from error
-        if body and _is_json(request.headers.get("content-type")):
+            raise HTTPException(status_code=400, detail=_UNPARSABLE) from error
+        content_type = request.headers.get("content-type")
+        if body and _is_json(content_type):
             try:
                 return model.model_validate_json(body)
             except ValidationError:
                 pass  # parsed again below, to refuse it with the errors FastAPI would give
-        return _as_fastapi_would(model, body, request.headers.get("content-type"))
+        return _as_fastapi_would(model, body, content_type)
 
     return bind
 
@@ -160,8 +161,7 @@ def _as_fastapi_would(model: type[BaseModel], body: bytes, content_type: str | N
             }
             raise RequestValidationError([decode], body=error.doc) from error
         except Exception as error:  # not UTF-8, nested too deep for json.loads, ...
-            detail = "There was an error parsing the body"
-            raise HTTPException(status_code=400, detail=detail) from error
+            raise HTTPException(status_code=400, detail=_UNPARSABLE) from error
     try:
         return model.model_validate(value, from_attributes=True)
     except ValidationError as error:
