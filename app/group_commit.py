@@ -169,8 +169,8 @@ class GroupCommit:
                 session.commit()
             except Exception as error:
                 session.rollback()
-                # Nothing of the group was applied: the jobs that had succeeded fail with the
-                # group's error, those that had not (and any not run) with their own.
+                # Nothing of the group was applied: the jobs that had succeeded, and any not
+                # run yet, fail with the group's error; those that had failed keep their own.
                 done = outcomes + [(False, error)] * (len(group) - len(outcomes))
                 return [(False, error) if ok else (False, value) for ok, value in done]
         return outcomes
