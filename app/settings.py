@@ -33,8 +33,15 @@ class Settings(BaseSettings):
     )
     future_tolerance_s: float = Field(3600.0, gt=0.0)
     route_links: int = Field(5, ge=1)
-    prior_link_alpha: float = Field(1.0, gt=0.0)
-    prior_link_beta: float = Field(60.0, gt=0.0, description="seconds")
+    prior_link_alpha: float | None = Field(
+        None,
+        gt=0.0,
+        description="Gamma shape of every link's rate prior; unset: derived from the network, "
+        "horizon and eta by app.engine.exploring_prior, so that the first plans explore",
+    )
+    prior_link_beta: float = Field(
+        60.0, gt=0.0, description="Gamma rate of every link's prior: seconds of observation"
+    )
     prior_fraction_a: float = Field(1.0, gt=0.0)
     prior_fraction_b: float = Field(1.0, gt=0.0)
     network_seed: int = 2017

@@ -83,6 +83,10 @@ def sqlite_url(tmp_path: Path) -> Iterator[str]:
 
 
 def make_settings(url: str, **overrides: object) -> Settings:
+    """Test settings.  Unless overridden, the link prior is the flat ``Gamma(1, 60 s)`` (every
+    node looks busy, so vehicles are told to wait from their first report, which most service
+    tests need); the service's exploring default has tests of its own."""
+    overrides.setdefault("prior_link_alpha", 1.0)
     return Settings(database_url=url, admin_token=ADMIN, **overrides)  # type: ignore[arg-type]
 
 

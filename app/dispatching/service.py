@@ -12,8 +12,10 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from functools import lru_cache
 
 import numpy as np
+import numpy.typing as npt
 
 from app.dispatching.routes import route_ahead, route_done
 from app.dispatching.schemas import (
@@ -27,9 +29,11 @@ from app.engine import (
     Beliefs,
     Network,
     Planner,
+    Prior,
     arrival_cdf,
     arrival_pmf,
     assign_vehicles,
+    exploring_prior,
     forecast,
     gamma_mean_var,
     plan_allocation,
@@ -38,20 +42,40 @@ from app.errors import Invalid, NotFound
 from app.settings import Settings
 from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
 
-__all__ = ["Dispatcher", "beliefs_of", "replan_due"]
+__all__ = ["Dispatcher", "beliefs_of", "fit_plan", "prior_of", "replan_due"]
 
 # A claim older than this (wall-clock seconds) is taken to be a dead worker's.
 _TAKEOVER_S = 10.0
 
 
-def beliefs_of(settings: Settings, stats: Stats) -> Beliefs:
-    """Posteriors: the configured prior plus the sufficient statistics."""
+@lru_cache(maxsize=16)
+def _exploring(
+    net: Network, horizon: float, eta: float, weight: float, a: float, b: float
+) -> Prior:
+    return exploring_prior(
+        net, horizon=horizon, eta=eta, weight_s=weight, fraction_a=a, fraction_b=b
+    )
+
+
+def prior_of(settings: Settings, net: Network) -> Prior:
+    """The prior the service plans with on `net`: the configured one, or when
+    ``prior_link_alpha`` is unset the one :func:`app.engine.exploring_prior` derives from the
+    network, the horizon and eta (memoised: networks are immutable and few)."""
     s = settings
+    if s.prior_link_alpha is not None:
+        return Prior(s.prior_link_alpha, s.prior_link_beta, s.prior_fraction_a, s.prior_fraction_b)
+    return _exploring(
+        net, s.horizon_s, s.eta, s.prior_link_beta, s.prior_fraction_a, s.prior_fraction_b
+    )
+
+
+def beliefs_of(prior: Prior, stats: Stats) -> Beliefs:
+    """Posteriors: the prior plus the sufficient statistics."""
     return Beliefs(
-        link_alpha=s.prior_link_alpha + stats.pedestrians,
-        link_beta=s.prior_link_beta + stats.window_s,
-        node_a=s.prior_fraction_a + stats.customers,
-        node_b=s.prior_fraction_b + stats.non_customers,
+        link_alpha=prior.link_alpha + stats.pedestrians,
+        link_beta=prior.link_beta + stats.window_s,
+        node_a=prior.fraction_a + stats.customers,
+        node_b=prior.fraction_b + stats.non_customers,
     )
 
 
@@ -72,6 +96,56 @@ def replan_due(planned: int, placed: int) -> bool:
     (False, True)
     """
     return placed >= planned + max(1, math.ceil(planned / 4))
+
+
+def fit_plan(
+    plan: npt.ArrayLike, held: npt.ArrayLike, n_free: int, expected: npt.ArrayLike
+) -> npt.NDArray[np.int64]:
+    """The horizon's plan cut down to the `n_free` free vehicles, keeping the slots they hold.
+
+    A plan can want more waiting vehicles than are free (waiting vehicles left to serve).  The
+    slots given up are open ones (no free vehicle holds them: the vacated ones), those with the
+    fewest `expected` customers first (then the highest node index), so that no vehicle
+    waiting at its slot is moved to fill another.  Held slots go only if still too many.
+
+    Parameters
+    ----------
+    plan : array_like of int, shape (N,)
+        Vehicles the plan wants waiting at each node.
+    held : array_like of int
+        The node of the slot each free vehicle holds, or -1.
+    n_free : int
+        Free vehicles.
+    expected : array_like, shape (N,)
+        Expected customers (any positive scale) ranking the open slots.
+
+    Examples
+    --------
+    Vehicles wait at nodes 0 and 2; the one at node 0 leaves to serve:
+
+    >>> fit_plan([1, 0, 1], [2], 1, [5.0, 0.0, 1.0]).tolist()
+    [0, 0, 1]
+    """
+    want = np.array(plan, dtype=np.int64)
+    h = np.asarray(held, dtype=np.int64)
+    taken = np.minimum(np.bincount(h[h >= 0], minlength=want.size), want)
+    excess = int(want.sum()) - n_free
+    if excess <= 0:
+        return want
+    rank = np.asarray(expected, dtype=np.float64)
+    for n in np.lexsort((-np.arange(want.size), rank)):
+        give = min(excess, int(want[n] - taken[n]))
+        want[n] -= give
+        excess -= give
+        if excess == 0:
+            return want
+    for n in np.lexsort((-np.arange(want.size), rank)):
+        give = min(excess, int(want[n]))
+        want[n] -= give
+        excess -= give
+        if excess == 0:
+            break
+    return want
 
 
 class Dispatcher:
@@ -160,7 +234,7 @@ class Dispatcher:
             by_id = self.true_counts(horizon)
             true_counts = np.array([by_id.get(n, 0) for n in net.node_ids], dtype=np.float64)
         with self.stores.write() as store:
-            beliefs = beliefs_of(s, store.stats(network_id, net))
+            beliefs = beliefs_of(prior_of(s, net), store.stats(network_id, net))
             n_free = store.free_placed_count()
             n_placed = store.placed_count()
             chance = self.planner == "chance_constrained"
@@ -187,10 +261,8 @@ class Dispatcher:
                 compute_ms=elapsed,
                 n_vehicles=n_placed,
             )
-            # A new horizon gives every explorer a new route; a plan made again within the
-            # horizon (more vehicles placed) lets routes being driven run on.
-            fresh = store.state(for_update=True).assigned_horizon != horizon
-            self._assign(store, net, beliefs, plan.vehicles, horizon, fresh=fresh)
+            store.state(for_update=True)
+            self._assign(store, net, beliefs, plan.vehicles, horizon)
 
     # -- assignments ---------------------------------------------------------------------
 
@@ -201,17 +273,11 @@ class Dispatcher:
         beliefs: Beliefs,
         plan: np.ndarray,
         horizon: int,
-        *,
-        fresh: bool,
     ) -> None:
         vehicles = store.vehicles()
         orders = store.orders()
         placed = [v for v in vehicles if v.node_index is not None]
         free = np.array([v.state == "free" for v in placed], dtype=bool)
-        # A plan made for more vehicles than are free now gives up slots from its last nodes.
-        plan = np.array(plan, dtype=np.int64)
-        while plan.sum() > free.sum():
-            plan[np.nonzero(plan)[0][-1]] -= 1
         slots = np.array(
             [
                 o.node_index
@@ -223,24 +289,26 @@ class Dispatcher:
             ],
             dtype=np.intp,
         )
+        alpha, beta = beliefs.node_rates(net.link_origin)
+        expected = beliefs.node_a / (beliefs.node_a + beliefs.node_b) * alpha / beta
+        plan = fit_plan(plan, slots[free], int(free.sum()), expected)
         nodes = np.array([v.node_index for v in placed], dtype=np.intp)
-        # Explorers still driving this horizon's route keep it (the paper's greedy online
-        # approach); its links still ahead count as visits when new routes are planned.
+        # Explorers still driving their route keep it, across horizons too: the paper's
+        # greedy online approach gives a vehicle a new route when it has completed the one it
+        # has.  The links still ahead count as visits when new routes are planned.
         kept: dict[int, tuple[int, ...]] = {}
         busy = np.zeros(net.n_links)
-        if not fresh:
-            for i, v in enumerate(placed):
-                o = orders.get(v.id)
-                if (
-                    v.state == "free"
-                    and o is not None
-                    and o.kind == "route"
-                    and o.horizon == horizon
-                    and not route_done(o.route, v.node_index, v.last_link, net.link_destination)
-                ):
-                    kept[i] = o.route
-                    ahead = route_ahead(o.route, int(nodes[i]), v.last_link, net.link_destination)
-                    np.add.at(busy, list(ahead), 1.0)
+        for i, v in enumerate(placed):
+            o = orders.get(v.id)
+            if (
+                v.state == "free"
+                and o is not None
+                and o.kind == "route"
+                and not route_done(o.route, v.node_index, v.last_link, net.link_destination)
+            ):
+                kept[i] = o.route
+                ahead = route_ahead(o.route, int(nodes[i]), v.last_link, net.link_destination)
+                np.add.at(busy, list(ahead), 1.0)
         result = (
             assign_vehicles(
                 net,
@@ -266,7 +334,7 @@ class Dispatcher:
             elif kind == "serve":
                 new = ("serve", None, ())
             elif kind == "continue":
-                new = ("route", None, kept[i])
+                continue  # the order it is driving stands, horizon and version unchanged
             else:
                 new = ("route", None, tuple(int(x) for x in net.routes[result.route[i]]))
             self._store(store, v.id, horizon, new, old)
@@ -305,9 +373,10 @@ class Dispatcher:
                 if state.assigned_revision != state.fleet_revision or (
                     state.assigned_horizon != horizon
                 ):
-                    beliefs = beliefs_of(self.ctx.settings, store.stats(network_id, net))
+                    prior = prior_of(self.ctx.settings, net)
+                    beliefs = beliefs_of(prior, store.stats(network_id, net))
                     vehicles = np.array(plan.vehicles, dtype=np.int64)
-                    self._assign(store, net, beliefs, vehicles, horizon, fresh=False)
+                    self._assign(store, net, beliefs, vehicles, horizon)
         return net, horizon
 
     def assignment(self, vehicle_id: str) -> AssignmentPublic:
@@ -371,7 +440,7 @@ class Dispatcher:
     def _beliefs(self, store: Store) -> tuple[Network, Stats, Beliefs]:
         network_id, net = store.current_network()
         stats = store.stats(network_id, net)
-        return net, stats, beliefs_of(self.ctx.settings, stats)
+        return net, stats, beliefs_of(prior_of(self.ctx.settings, net), stats)
 
     def link_posteriors(self, store: Store) -> list[LinkPosteriorPublic]:
         net, stats, bel = self._beliefs(store)

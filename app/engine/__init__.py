@@ -5,6 +5,7 @@ No web framework, database, files, wall clock or global random state: randomness
 """
 
 from app.engine._arrivals import arrival_cdf, arrival_pmf
+from app.engine._priors import exploring_prior
 from app.engine.assignment import Assignment, VehicleKind, assign_vehicles
 from app.engine.dispatch import (
     PLANNERS,
@@ -56,6 +57,7 @@ __all__ = [
     "beta_mean_var",
     "chance_cost_matrix",
     "expected_value_cost",
+    "exploring_prior",
     "forecast",
     "gamma_mean_var",
     "grid_network",

@@ -105,3 +105,92 @@ def test_a_growing_fleet_is_planned_for_again_once_it_has_grown_by_a_quarter(
             made.append(i + 1)
     # Placed vehicles at each plan: every newcomer up to five, then a quarter more each time.
     assert made == [1, 2, 3, 4, 5, 7, 9, 12]
+
+
+def _pickup(
+    client: TestClient, vid: str, auth: dict[str, str], seq: int, node: str, t: float
+) -> None:
+    body = {
+        "seq": seq,
+        "event_time": t,
+        "pickups": [{"node": node, "time": t}],
+        "status": {"node": node, "state": "serving", "time": t},
+    }
+    r = client.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth)
+    assert r.status_code == 200, r.text
+
+
+def test_a_fresh_deployment_explores_before_it_waits(database_url: str) -> None:
+    from app.main import create_app
+    from tests.conftest import make_settings
+
+    # The service's own default prior (prior_link_alpha unset): app.engine.exploring_prior.
+    with TestClient(create_app(make_settings(database_url, prior_link_alpha=None))) as c:
+        nodes = [n["id"] for n in c.get("/v1/network").json()["nodes"]]
+        fleet = [register(c, f"v{i}") for i in range(5)]
+        for i, (vid, auth) in enumerate(fleet):
+            _report(c, vid, auth, 1, nodes[i * 5], 1.0 + i)
+        assert c.get("/v1/plan").json()["vehicles"] == {}
+        kinds = {c.get(f"/v1/vehicles/{v}/assignment", headers=a).json()["kind"] for v, a in fleet}
+        assert kinds == {"route"}
+        posterior = c.get("/v1/posteriors/links").json()[0]
+        assert posterior["beta"] == 60.0 and 0.0 < posterior["alpha"] < 0.05
+
+
+def test_a_vehicle_leaving_its_slot_does_not_move_another_waiting_one(database_url: str) -> None:
+    from app.main import create_app
+    from tests.conftest import make_settings
+
+    settings = make_settings(database_url, planner="expected_value", prior_link_alpha=None)
+    with TestClient(create_app(settings)) as c:
+        net = c.get("/v1/network").json()
+        nodes = [n["id"] for n in net["nodes"]]
+        fleet = [register(c, f"v{i}") for i in range(2)]
+        busy = (nodes[0], nodes[20])
+        # 60 pedestrians a minute leave each of the two nodes, nobody elsewhere: the plan
+        # keeps one vehicle waiting at each (each starts there).
+        for (vid, auth), node in zip(fleet, busy, strict=True):
+            out = [link["id"] for link in net["links"] if link["origin"] == node]
+            counts = [
+                {"link": link, "pedestrians": 60 // len(out), "window_s": 60.0, "time": 1.0}
+                for link in out
+            ]
+            body = {
+                "seq": 1,
+                "event_time": 1.0,
+                "link_counts": counts,
+                "status": {"node": node, "state": "free", "time": 1.0},
+            }
+            assert c.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth).is_success
+        orders = [c.get(f"/v1/vehicles/{v}/assignment", headers=a).json() for v, a in fleet]
+        assert [(o["kind"], o["node"]) for o in orders] == [("wait", busy[0]), ("wait", busy[1])]
+        # The vehicle at the lower-index node leaves to serve.  The plan still wants two
+        # waiting vehicles and one is free: the vacated slot is the one given up (the old code
+        # gave up the highest-index node's and moved the other vehicle to the vacated one).
+        _pickup(c, *fleet[0], 2, busy[0], 20.0)
+        vid, auth = fleet[1]
+        again = c.get(f"/v1/vehicles/{vid}/assignment", headers=auth).json()
+        assert (again["kind"], again["node"], again["version"]) == (
+            "wait",
+            busy[1],
+            orders[1]["version"],
+        )
+
+
+def test_an_explorer_keeps_its_route_into_the_next_horizon(database_url: str) -> None:
+    from app.main import create_app
+    from tests.conftest import make_settings
+
+    with TestClient(create_app(make_settings(database_url, planner="sensing"))) as c:
+        net = c.get("/v1/network").json()
+        dest = {link["id"]: link["destination"] for link in net["links"]}
+        vid, auth = register(c)
+        _report(c, vid, auth, 1, net["nodes"][0]["id"], 290.0)
+        first = c.get(f"/v1/vehicles/{vid}/assignment", headers=auth).json()
+        assert first["kind"] == "route" and first["horizon"] == 0
+        # Mid-route when horizon 1 starts: the order it drives stands (no new route, which
+        # would send it back to the start of another one).
+        _report(c, vid, auth, 2, dest[first["route"][1]], 310.0)
+        assert c.get("/v1/plan").json()["horizon"] == 1
+        again = c.get(f"/v1/vehicles/{vid}/assignment", headers=auth).json()
+        assert (again["route"], again["version"]) == (first["route"], first["version"])
