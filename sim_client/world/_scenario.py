@@ -93,8 +93,10 @@ class Scenario:
     wait_s : float, default 30.0
         How long a customer waits for a vehicle at their origin, ``>= 0``.
     pickup_radius_m : float, default 20.0
-        A free vehicle this close to a waiting customer's node serves them, ``>= 0``; also
-        the radius of a passing vehicle's node sensor.
+        A free vehicle this close to a waiting customer's node serves them, ``>= 0`` (the
+        paper's 20 m).  The world treats reaching the node as coming within the radius; a
+        node observation's window is the customers' wait, not a time in the radius (see the
+        Sensors notes of :mod:`sim_client.world._world`).
 
     Raises
     ------

@@ -9,10 +9,12 @@ The fleet's protocol
 * ``t = 0``: every vehicle is registered and reports its status (free) at its start node, a
   distinct node drawn from the generator; then the plan of horizon 0 is fetched, pushed
   assignments are applied, and every vehicle still without an order asks for one.
-* Every arrival at a node is one batch: the link count of the traversal, the passing
-  observation of the node, any pickup or drop-off there, and the status.
+* Every arrival at a node is one batch: the link count of the traversal, the arrival
+  observation of the node (a free vehicle's only), any pickup or drop-off there, and the
+  status.
 * A vehicle at a node that has nothing to drive waits there: it reports the non-customer
-  arrivals it saw at least every 60 s, and once more when it leaves (if time passed since).
+  arrivals it saw at least every 60 s (a status report, with the node observation if its
+  window is not empty), and once more when it leaves (if its window is not empty).
 * A vehicle asks for an order when its route is finished, after a drop-off (unless a pushed
   assignment already gave it one) and at ``t = 0``; reaching a wait node is no reason to ask.
 * After every report and every request, ``transport.pushed()`` is read and every assignment
@@ -34,11 +36,31 @@ Sensors
 -------
 * Link count of a traversal of link ``l`` during ``[t0, t1]``: the pedestrians who entered
   ``l`` during ``[t0, t1]``, window ``t1 - t0``.
-* Passing observation at an arrival at node ``n`` at time ``t`` over link ``l``: the
-  non-customer arrivals at ``n`` during ``(t - w, t]`` with ``w = pickup_radius_m / v_l`` (the
-  time the vehicle spends within the pickup radius while approaching at the link's speed,
-  capped at the link's travel time).  It only looks back, so nothing is reported before it
-  happened; a vehicle that then waits observes ``(t, ...]`` in its waiting windows.
+* Node observations count non-customer arrivals at a node over the time during which the
+  vehicle could have been hailed there, so that customers (counted by the service as
+  pickups) and non-customers are counted over the same exposure:
+
+  - Arrival: a customer waits ``wait_s``, so a *free* vehicle arriving at ``n`` at time ``t``
+    can be hailed by any customer who arrived in ``(t - wait_s, t]``; its observation on
+    arrival counts the non-customers who arrived at ``n`` in that interval.  A vehicle that
+    drops off at ``n`` is free there and observes; a vehicle carrying a customer cannot be
+    hailed and makes no node observation.
+  - Waiting: a free vehicle waiting at ``n`` since ``obs_start`` observes
+    ``(obs_start, now]`` at its heartbeat (every 60 s), when it departs and when it picks up a
+    customer who has just arrived; each report starts the next window.
+  - One count per node-instant: the world keeps, per node, the end ``observed_until[n]`` of
+    the latest node-observation window any vehicle has reported (initially 0, the start of
+    the episode).  Every window ``(start, end]`` is clipped to
+    ``start = max(start, observed_until[n])`` and reported with the clipped ``window_s``, or
+    skipped when empty; then ``observed_until[n] = end``.  Reported windows at a node thus
+    never overlap and each non-customer arrival is counted at most once, even when several
+    vehicles wait at or pass one node: a vehicle passing a waiting one claims part of the
+    waiter's open window, and the waiter's next report starts where the passer's ended.
+  - Observations only look back, so nothing is reported before it happened.
+  - What remains: a vehicle serves one customer, so a customer left waiting in its window
+    while it takes another, and who then walks, is counted by neither sensor (the fraction
+    is then slightly low); so are the customers missing from windows after ``until``, when
+    nobody is a customer any more.
 * A pedestrian arrives at ``n`` when entering a link leaving ``n``.  Customers are excluded at
   their origin (where they are customers); a customer who walked is an ordinary pedestrian
   at the later nodes of their route, so those arrivals count as non-customers there.  Served
@@ -278,9 +300,6 @@ class World:
         self._origin: list[int] = net.link_origin.tolist()
         self._dest: list[int] = net.link_destination.tolist()
         self._time: list[float] = net.link_time.tolist()
-        length = net.link_length.tolist()
-        radius = scenario.pickup_radius_m
-        self._passing_w = [min(radius * t / m, t) for t, m in zip(self._time, length, strict=True)]
         self._x: list[float] = net.xy[:, 0].tolist()
         self._y: list[float] = net.xy[:, 1].tolist()
         self._routes: dict[tuple[int, int], tuple[int, ...]] = {}
@@ -301,6 +320,7 @@ class World:
         self._vehicles: list[_Vehicle] = []
         self._by_id: dict[str, _Vehicle] = {}
         self._waiting: list[list[Customer]] = [[] for _ in range(net.n_nodes)]
+        self._observed_until = [0.0] * net.n_nodes
         self._until = scenario.duration_s
         self._end = scenario.duration_s + scenario.wait_s
         self._plans: list[dict[str, int]] = []
@@ -646,18 +666,24 @@ class World:
             self._routes[key] = route
         return route
 
-    def _waiting_observation(self, v: _Vehicle) -> list[Json]:
+    def _node_observation(self, node: int, start: float) -> list[Json]:
+        """The observation of `node` over ``(start, now]``, clipped to its watermark."""
         t = self._queue.now
-        if t <= v.obs_start:
+        start = max(start, self._observed_until[node])
+        if t <= start:
             return []
+        self._observed_until[node] = t
         return [
             {
-                "node": self._node_ids[v.node],
-                "non_customers": self._field.node_count(v.node, v.obs_start, t),
-                "window_s": t - v.obs_start,
+                "node": self._node_ids[node],
+                "non_customers": self._field.node_count(node, start, t),
+                "window_s": t - start,
                 "time": t,
             }
         ]
+
+    def _waiting_observation(self, v: _Vehicle) -> list[Json]:
+        return self._node_observation(v.node, v.obs_start)
 
     def _arrive(self, v: _Vehicle) -> None:
         t = self._queue.now
@@ -674,19 +700,6 @@ class World:
                 "time": t,
             }
         ]
-        w = self._passing_w[link]
-        observations = (
-            [
-                {
-                    "node": self._node_ids[node],
-                    "non_customers": self._field.node_count(node, t - w, t),
-                    "window_s": w,
-                    "time": t,
-                }
-            ]
-            if w > 0.0
-            else []
-        )
         dropoffs: list[Json] = []
         if v.serving and not v.path:
             customer = v.customer
@@ -697,8 +710,11 @@ class World:
             self._counts["dropoffs"] += 1
             self.trace.append((t, "dropoff", v.index, customer.index))
             dropoffs.append({"node": self._node_ids[node], "time": t})
+        observations: list[Json] = []
         pickups: list[Json] = []
         if not v.serving:
+            # Free here: hailable by every customer still waiting, who arrived in the last wait_s.
+            observations = self._node_observation(node, t - self.scenario.wait_s)
             pickups = self._pick_up(v)
             if not pickups and not v.path and v.wait_node is None:
                 v.needs_order = True
@@ -742,7 +758,7 @@ class World:
         links = self._watched_links(v)
         v.phase = _TRANSIENT
         v.token += 1
-        if obs:
+        if obs or links:
             self._report(v, node_observations=obs, link_counts=links)
         self._continue(v)
 
