@@ -14,6 +14,7 @@ import numpy as np
 from app.cli import run
 from app.engine import random_city_network
 from sim_client.experiments.paper import add_subcommand as add_experiment_subcommand
+from sim_client.options import DispatchOptions, add_arguments
 
 __all__ = ["main"]
 
@@ -58,7 +59,7 @@ def _run(args: argparse.Namespace) -> int:
     result = run_episode(
         scenario=args.scenario,
         planner=args.planner,
-        eta=args.eta,
+        options=DispatchOptions.from_args(args),
         seed=args.seed,
         scenario_seed=args.scenario_seed,
         url=args.url,
@@ -66,7 +67,7 @@ def _run(args: argparse.Namespace) -> int:
         load=not args.keep_network,
         speed=args.speed,
         until=args.until,
-        waiting_link_counts=args.waiting_link_counts,
+        customer_fraction=args.customer_fraction,
     )
     summary = result.to_dict()
     keys = ("customers", "served", "walked", "served_fraction", "max_cost", "reports")
@@ -84,7 +85,7 @@ def _demo(args: argparse.Namespace) -> int:
         planner=args.planner,
         seed=args.seed,
         stay=not args.once,
-        waiting_link_counts=not args.paper_sensors,
+        options=DispatchOptions.from_args(args),
     )
 
 
@@ -126,7 +127,6 @@ def _parser() -> argparse.ArgumentParser:
     run_.add_argument("--url", default=None, help="a running hailfleet serve (default: in process)")
     run_.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper-campus")
     run_.add_argument("--planner", choices=sorted(PLANNER_ALIASES), default="cc")
-    run_.add_argument("--eta", type=float, default=0.9)
     run_.add_argument("--seed", type=int, default=0, help="seeds the world")
     run_.add_argument("--scenario-seed", type=int, default=2017, help="seeds the routes")
     run_.add_argument("--speed", type=float, default=None, help="x real time (default: max)")
@@ -136,10 +136,12 @@ def _parser() -> argparse.ArgumentParser:
         "--keep-network", action="store_true", help="do not load the scenario's network first"
     )
     run_.add_argument(
-        "--waiting-link-counts",
-        action="store_true",
-        help="waiting vehicles also count pedestrians entering each outgoing link",
+        "--customer-fraction",
+        type=float,
+        default=0.5,
+        help="customer fraction of the three customer routes (0.5)",
     )
+    add_arguments(run_)
     run_.set_defaults(func=_run)
 
     demo = sub.add_parser("demo", help="the service, a simulated fleet at 10x and the dashboard")
@@ -153,11 +155,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--once", action="store_true", help="stop after the episode")
-    demo.add_argument(
-        "--paper-sensors",
-        action="store_true",
-        help="waiting shuttles only count non-customers (no outgoing link counts)",
-    )
+    add_arguments(demo)
     demo.set_defaults(func=_demo)
 
     add_experiment_subcommand(sub)

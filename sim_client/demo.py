@@ -18,6 +18,7 @@ from pathlib import Path
 
 import httpx
 
+from sim_client.options import DispatchOptions
 from sim_client.run import run_episode
 
 __all__ = ["demo"]
@@ -46,7 +47,7 @@ def demo(
     seed: int = 0,
     directory: str | Path = ".demo",
     stay: bool = True,
-    waiting_link_counts: bool = True,
+    options: DispatchOptions | None = None,
 ) -> int:
     """Run the demo; returns the exit status.
 
@@ -64,15 +65,14 @@ def demo(
         Holds the demo's database and the service's log; emptied first.
     stay : bool, default True
         Keep the service running after the episode until interrupted.
-    waiting_link_counts : bool, default True
-        The shuttles' waiting sensors also count pedestrians leaving by each outgoing link,
-        so that parked shuttles teach the service their node's rate (see
-        :class:`sim_client.world.World`; the paper's sensors alone leave a shuttle parked
-        at a quiet node learning nothing).
+    options : DispatchOptions, optional
+        Eta, the prior and the sensors, for the service (as ``HAILFLEET_*`` variables) and
+        the fleet alike; by default the service's own defaults and the paper's sensors.
     """
     work = Path(directory)
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
+    opts = DispatchOptions() if options is None else options
     token = secrets.token_urlsafe(18)
     url = f"http://127.0.0.1:{port}"
     env = {
@@ -80,6 +80,7 @@ def demo(
         "HAILFLEET_DATABASE_URL": f"sqlite:///{(work / 'demo.db').resolve()}",
         "HAILFLEET_ADMIN_TOKEN": token,
         "HAILFLEET_PLANNER": planner,
+        **opts.environment(),
     }
 
     # A terminated demo (SIGTERM, e.g. from make under a timeout) stops its service too.
@@ -103,7 +104,7 @@ def demo(
                 url=url,
                 admin_token=token,
                 speed=speed,
-                waiting_link_counts=waiting_link_counts,
+                options=opts,
             )
             print(
                 f"Done: {result.served} of {result.customers} customers served "

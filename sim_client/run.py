@@ -15,6 +15,8 @@ from typing import Any
 import httpx
 import numpy as np
 
+from app.engine import Prior
+from sim_client.options import DispatchOptions
 from sim_client.realtime import run_paced
 from sim_client.scenarios import scenario as make_scenario
 from sim_client.transport import Transport
@@ -47,7 +49,7 @@ def run_episode(
     *,
     scenario: str = "paper-campus",
     planner: str = "chance_constrained",
-    eta: float = 0.9,
+    options: DispatchOptions | None = None,
     seed: int = 0,
     scenario_seed: int = 2017,
     url: str | None = None,
@@ -55,7 +57,7 @@ def run_episode(
     load: bool = True,
     speed: float | None = None,
     until: float | None = None,
-    waiting_link_counts: bool = False,
+    customer_fraction: float = 0.5,
 ) -> EpisodeResult:
     """Play one episode of `scenario` and return its result.
 
@@ -66,8 +68,10 @@ def run_episode(
     planner : str, default "chance_constrained"
         In process: the planner ("cc", "ev", "sensing", "oracle" or the full names).  Over
         HTTP the service's own planner is used; a different one here is an error.
-    eta : float, default 0.9
-        Chance-constrained risk threshold (in process).
+    options : DispatchOptions, optional
+        Eta, the prior and the sensors (defaults: eta 0.9, the exploring prior, the paper's
+        sensors).  In process they set the dispatcher; over HTTP the service's own are used
+        (a different eta is an error) and the prior it reports is the stationary counter's.
     seed : int, default 0
         Seeds the world (pedestrians, starting nodes).
     scenario_seed : int, default 2017
@@ -82,9 +86,8 @@ def run_episode(
         Simulated seconds per wall-clock second; as fast as possible when omitted.
     until : float, optional
         Stop at this simulated time instead of the scenario's end.
-    waiting_link_counts : bool, default False
-        Waiting vehicles also report their node's outgoing link counts (see
-        :class:`sim_client.world.World`).
+    customer_fraction : float, default 0.5
+        Customer fraction of the scenario's three customer routes.
 
     Returns
     -------
@@ -98,17 +101,25 @@ def run_episode(
     if planner not in PLANNER_ALIASES:
         raise ValueError(f"planner must be one of {sorted(PLANNER_ALIASES)}, got {planner!r}")
     name = PLANNER_ALIASES[planner]
-    sc = make_scenario(scenario, seed=scenario_seed)
-    world = World(sc, rng=np.random.default_rng(seed), waiting_link_counts=waiting_link_counts)
+    opts = DispatchOptions() if options is None else options
+    sc = make_scenario(scenario, seed=scenario_seed, customer_fraction=customer_fraction)
     transport: Transport
     if url is None:
+        prior = opts.prior(sc.network(), sc.horizon_s)
+        world = World(
+            sc,
+            rng=np.random.default_rng(seed),
+            prior=prior,
+            waiting_link_counts=opts.waiting_link_counts,
+        )
         transport = InProcessTransport(
             sc.network_data,
             planner=name,
-            eta=eta,
+            eta=opts.eta,
             horizon_s=sc.horizon_s,
             route_links=sc.route_links,
             true_counts=world.true_customer_counts if name == "oracle" else None,
+            settings=opts.settings(sc.network(), sc.horizon_s),
         )
     else:
         if not admin_token:
@@ -123,16 +134,29 @@ def run_episode(
                 f"planner: the service at {url} plans with {plan['planner']!r}, not {name!r} "
                 "(set HAILFLEET_PLANNER there)"
             )
-        elif name == "chance_constrained" and plan["eta"] != eta:
-            problem = f"eta: the service at {url} plans with eta {plan['eta']}, not {eta}"
+        elif name == "chance_constrained" and plan["eta"] != opts.eta:
+            problem = f"eta: the service at {url} plans with eta {plan['eta']}, not {opts.eta}"
         elif plan["horizon_start"] > 0:
             problem = (
                 f"url: the service at {url} is already at event time {plan['horizon_start']:g} "
                 "s; an episode starts at 0, so give it a fresh database"
             )
+        p = plan["prior"]
+        served = Prior(p["link_alpha"], p["link_beta"], p["fraction_a"], p["fraction_b"])
+        if problem is None and served != opts.prior(sc.network(), sc.horizon_s):
+            problem = (
+                f"prior: the service at {url} plans with {served}, not "
+                f"{opts.prior(sc.network(), sc.horizon_s)} (set HAILFLEET_PRIOR_* there)"
+            )
         if problem is not None:
             transport.close()
             raise ValueError(problem)
+        world = World(
+            sc,
+            rng=np.random.default_rng(seed),
+            prior=served,
+            waiting_link_counts=opts.waiting_link_counts,
+        )
     try:
         if speed is None:
             return world.run(transport, until=until)

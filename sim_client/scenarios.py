@@ -16,12 +16,17 @@ from sim_client.world import Scenario, paper_campus_scenario, random_routes_scen
 __all__ = ["SCENARIOS", "scenario"]
 
 
-def _mit_tech_square(*, seed: int = 2017) -> Scenario:
-    return random_routes_scenario(mit_tech_square_network_data(), name="mit-tech-square", seed=seed)
+def _mit_tech_square(*, seed: int = 2017, customer_fraction: float = 0.5) -> Scenario:
+    return random_routes_scenario(
+        mit_tech_square_network_data(),
+        name="mit-tech-square",
+        seed=seed,
+        customer_fraction=customer_fraction,
+    )
 
 
-def _paper_campus(*, seed: int = 2017) -> Scenario:
-    return paper_campus_scenario(seed=seed)
+def _paper_campus(*, seed: int = 2017, customer_fraction: float = 0.5) -> Scenario:
+    return paper_campus_scenario(seed=seed, customer_fraction=customer_fraction)
 
 
 SCENARIOS: dict[str, Callable[..., Scenario]] = {
@@ -30,8 +35,9 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
 }
 
 
-def scenario(name: str, *, seed: int = 2017) -> Scenario:
-    """The scenario called `name` (one of :data:`SCENARIOS`), its routes drawn from `seed`.
+def scenario(name: str, *, seed: int = 2017, customer_fraction: float = 0.5) -> Scenario:
+    """The scenario called `name` (one of :data:`SCENARIOS`), its routes drawn from `seed`,
+    its three customer routes at `customer_fraction`.
 
     Examples
     --------
@@ -42,4 +48,4 @@ def scenario(name: str, *, seed: int = 2017) -> Scenario:
         factory = SCENARIOS[name]
     except KeyError:
         raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}") from None
-    return factory(seed=seed)
+    return factory(seed=seed, customer_fraction=customer_fraction)

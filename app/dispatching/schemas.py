@@ -13,6 +13,7 @@ __all__ = [
     "LinkPosteriorPublic",
     "NodePosteriorPublic",
     "PlanPublic",
+    "PriorPublic",
 ]
 
 
@@ -31,6 +32,15 @@ class AssignmentPublic(BaseModel):
     version: int
 
 
+class PriorPublic(BaseModel):
+    """The prior every link's rate and node's fraction posterior starts from."""
+
+    link_alpha: float = Field(description="Gamma shape of each link's pedestrian rate")
+    link_beta: float = Field(description="Gamma rate, seconds of observation")
+    fraction_a: float = Field(description="Beta a of each node's customer fraction")
+    fraction_b: float = Field(description="Beta b")
+
+
 class PlanPublic(BaseModel):
     horizon: int
     horizon_start: float
@@ -40,6 +50,10 @@ class PlanPublic(BaseModel):
     vehicles: dict[str, int] = Field(description="vehicles to keep waiting, by node id")
     objective: float
     compute_ms: float
+    prior: PriorPublic = Field(
+        description="the prior planned with (HAILFLEET_PRIOR_*; by default derived from the "
+        "network, horizon and eta so that the first plans explore)"
+    )
 
 
 class LinkPosteriorPublic(BaseModel):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import asdict
 from functools import lru_cache
 
 import numpy as np
@@ -24,6 +25,7 @@ from app.dispatching.schemas import (
     LinkPosteriorPublic,
     NodePosteriorPublic,
     PlanPublic,
+    PriorPublic,
 )
 from app.engine import (
     Beliefs,
@@ -433,6 +435,7 @@ class Dispatcher:
             vehicles={net.node_ids[i]: int(c) for i, c in enumerate(counts) if c},
             objective=plan.objective,
             compute_ms=plan.compute_ms,
+            prior=PriorPublic(**asdict(prior_of(self.ctx.settings, net))),
         )
 
     # -- posterior reads -----------------------------------------------------------------

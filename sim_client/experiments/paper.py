@@ -28,13 +28,17 @@ import math
 import os
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
 
+from app.engine import Prior
 from sim_client.experiments._planner_comparison import DEFAULT_STDS, planner_comparison
+from sim_client.options import DispatchOptions
+from sim_client.options import add_arguments as add_dispatch_arguments
+from sim_client.scenarios import scenario as make_scenario
 
 __all__ = [
     "ETAS",
@@ -59,7 +63,7 @@ ESTIMATION_STRATEGIES: Final[tuple[str, ...]] = (
     "stationary_counter",
 )
 _BASELINES: Final[tuple[str, ...]] = ("sensing", "expected_value", "oracle")
-_SCENARIOS: Final[tuple[str, ...]] = ("paper-campus",)
+_SCENARIOS: Final[tuple[str, ...]] = ("paper-campus", "mit-tech-square")
 # Optional per-episode diagnostics, summarised when every episode reports them.
 _DIAGNOSTICS: Final[tuple[str, ...]] = (
     "waiting_vehicles",
@@ -98,6 +102,11 @@ class EpisodeSpec:
     waiting_link_counts : bool
         The world's what-if sensor (:class:`sim_client.world.World`): waiting vehicles also
         report the link counts of their node's outgoing links.
+    prior : tuple of float
+        ``(link_alpha, link_beta, fraction_a, fraction_b)``: the prior of the dispatcher and
+        of the world's stationary counter alike.
+    customer_fraction : float
+        Customer fraction of the scenario's three customer routes.
     """
 
     planner: str
@@ -108,6 +117,8 @@ class EpisodeSpec:
     scenario: str = "paper-campus"
     scenario_seed: int = 0
     waiting_link_counts: bool = False
+    prior: tuple[float, float, float, float] = (1.0, 60.0, 1.0, 1.0)
+    customer_fraction: float = 0.5
 
     def seed_sequence(self) -> np.random.SeedSequence:
         """A new ``SeedSequence`` for the world's generator, the same on every call.
@@ -153,6 +164,14 @@ class PaperConfig:
     waiting_link_counts : bool
         Give waiting vehicles the what-if sensor of
         :class:`sim_client.world.World` (default: the paper's sensors only).
+    prior_link_alpha, prior_link_beta, prior_fraction_a, prior_fraction_b : float
+        The prior, as :class:`sim_client.options.DispatchOptions` takes it: by default
+        (``prior_link_alpha=None``) derived by :func:`app.engine.exploring_prior` from the
+        scenario's network, its horizon and `estimation_eta`, and the same for every planner
+        and eta of the experiment, so that their runs differ in the planner only.
+    customer_fraction : float
+        Customer fraction of the three customer routes (0.5; see
+        :func:`sim_client.world.random_routes_scenario`).
     """
 
     runs: int = 100
@@ -165,6 +184,27 @@ class PaperConfig:
     samples: int = 1000
     stds: tuple[float, ...] = field(default=DEFAULT_STDS)
     waiting_link_counts: bool = False
+    prior_link_alpha: float | None = None
+    prior_link_beta: float = 60.0
+    prior_fraction_a: float = 1.0
+    prior_fraction_b: float = 1.0
+    customer_fraction: float = 0.5
+
+    def options(self) -> DispatchOptions:
+        """The dispatcher's prior and sensors (eta: `estimation_eta`, the prior rule's)."""
+        return DispatchOptions(
+            eta=self.estimation_eta,
+            prior_link_alpha=self.prior_link_alpha,
+            prior_link_beta=self.prior_link_beta,
+            prior_fraction_a=self.prior_fraction_a,
+            prior_fraction_b=self.prior_fraction_b,
+            waiting_link_counts=self.waiting_link_counts,
+        )
+
+    def prior(self) -> Prior:
+        """The prior every episode's dispatcher and stationary counter start from."""
+        sc = make_scenario(self.scenario)
+        return self.options().prior(sc.network(), sc.horizon_s)
 
     def __post_init__(self) -> None:
         for name in ("runs", "samples"):
@@ -190,6 +230,10 @@ class PaperConfig:
             raise ValueError(f"etas and estimation_eta must be floats in (0, 1), got {etas}")
         if len({_eta_key(e) for e in self.etas}) != len(self.etas):
             raise ValueError(f"etas must be distinct, got {self.etas}")
+        f = self.customer_fraction
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0.0 < f <= 1.0:
+            raise ValueError(f"customer_fraction must be in (0, 1], got {f!r}")
+        self.options()  # validates the prior's fields
 
     def to_dict(self) -> dict[str, Any]:
         """The ``config`` block of ``results.json``."""
@@ -204,6 +248,9 @@ class PaperConfig:
             "samples": self.samples,
             "stds": list(self.stds),
             "waiting_link_counts": self.waiting_link_counts,
+            "customer_fraction": self.customer_fraction,
+            "prior_rule": "exploring" if self.prior_link_alpha is None else "given",
+            "prior": asdict(self.prior()),
         }
 
 
@@ -258,6 +305,8 @@ def episode_specs(config: PaperConfig) -> list[EpisodeSpec]:
     configs = _planner_configs(config)
     if not configs:
         return []
+    p = config.prior()
+    prior = (p.link_alpha, p.link_beta, p.fraction_a, p.fraction_b)
     world_seeds = []
     route_seeds = []
     for run_seed in np.random.SeedSequence(config.seed).spawn(2)[1].spawn(config.runs):
@@ -278,6 +327,8 @@ def episode_specs(config: PaperConfig) -> list[EpisodeSpec]:
             scenario=config.scenario,
             scenario_seed=route_seeds[run],
             waiting_link_counts=config.waiting_link_counts,
+            prior=prior,
+            customer_fraction=config.customer_fraction,
         )
         for planner, eta in configs
         for run in range(config.runs)
@@ -303,12 +354,16 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         at an origin of a customer-carrying route; NaN if none waited).
     """
     from sim_client.transports.inprocess import InProcessTransport
-    from sim_client.world import World, paper_campus_scenario
+    from sim_client.world import World
 
-    scenario = paper_campus_scenario(seed=spec.scenario_seed)
+    scenario = make_scenario(
+        spec.scenario, seed=spec.scenario_seed, customer_fraction=spec.customer_fraction
+    )
+    prior = Prior(*spec.prior)
     world = World(
         scenario,
         rng=np.random.default_rng(spec.seed_sequence()),
+        prior=prior,
         waiting_link_counts=spec.waiting_link_counts,
     )
     transport = InProcessTransport(
@@ -318,6 +373,12 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         horizon_s=scenario.horizon_s,
         route_links=scenario.route_links,
         true_counts=world.true_customer_counts if spec.planner == "oracle" else None,
+        settings={
+            "prior_link_alpha": prior.link_alpha,
+            "prior_link_beta": prior.link_beta,
+            "prior_fraction_a": prior.fraction_a,
+            "prior_fraction_b": prior.fraction_b,
+        },
     )
     try:
         result = world.run(transport)
@@ -612,9 +673,15 @@ def _cli(args: argparse.Namespace) -> int:
         runs=args.runs,
         seed=args.seed,
         experiments=experiments,
+        scenario=args.scenario,
         scenario_seed=args.scenario_seed,
         samples=args.samples,
         waiting_link_counts=args.waiting_link_counts,
+        prior_link_alpha=args.prior_link_alpha,
+        prior_link_beta=args.prior_link_beta,
+        prior_fraction_a=args.prior_fraction_a,
+        prior_fraction_b=args.prior_fraction_b,
+        customer_fraction=args.customer_fraction,
     )
     jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
     _check_jobs(jobs, args.backend, args.scheduler)
@@ -675,10 +742,15 @@ def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         help="fix every run's routes to this seed (default: each run draws its own routes)",
     )
     paper.add_argument(
-        "--waiting-link-counts",
-        action="store_true",
-        help="what-if: waiting vehicles also count pedestrians entering each outgoing link",
+        "--scenario", choices=_SCENARIOS, default="paper-campus", help="network (paper-campus)"
     )
+    paper.add_argument(
+        "--customer-fraction",
+        type=float,
+        default=0.5,
+        help="customer fraction of the three customer routes (0.5)",
+    )
+    add_dispatch_arguments(paper, eta=False)
     paper.add_argument("--notes", default=None, help="markdown file for the report's Investigation")
     paper.set_defaults(func=_cli)
     again = exp_sub.add_parser(

@@ -163,7 +163,11 @@ class Scenario:
 
 
 def random_routes_scenario(
-    network_data: Mapping[str, Any], *, name: str = "custom", seed: int = 2017
+    network_data: Mapping[str, Any],
+    *,
+    name: str = "custom",
+    seed: int = 2017,
+    customer_fraction: float = 0.5,
 ) -> Scenario:
     """The paper's demand on any network: ten random routes, three of them with customers.
 
@@ -190,6 +194,10 @@ def random_routes_scenario(
         origins (``rng.choice(n_nodes, 10, replace=False)``), then for each origin in turn a
         destination uniformly among the other nodes, then the three customer routes
         (``rng.choice(10, 3, replace=False)``).
+    customer_fraction : float, default 0.5
+        Customer fraction ``f`` of the three customer routes, in (0, 1]; 1.0 reads the
+        paper's "three of the ten routes will have all customer arrivals" as every pedestrian
+        there being a customer (a sensitivity case of the experiments).
 
     Returns
     -------
@@ -198,10 +206,17 @@ def random_routes_scenario(
     Raises
     ------
     ValueError
-        If `seed` is not a non-negative integer or the network has fewer than 10 nodes.
+        If `seed` is not a non-negative integer, `customer_fraction` is outside (0, 1], or
+        the network has fewer than 10 nodes.
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if (
+        isinstance(customer_fraction, bool)
+        or not isinstance(customer_fraction, (int, float))
+        or not 0.0 < customer_fraction <= 1.0
+    ):
+        raise ValueError(f"customer_fraction must be in (0, 1], got {customer_fraction!r}")
     ids = [str(node["id"]) for node in network_data["nodes"]]
     n = len(ids)
     if n < 10:
@@ -218,14 +233,16 @@ def random_routes_scenario(
             ids[o],
             ids[d],
             gamma=1.0 / 60.0,
-            customer_fraction=0.5 if i in customer_routes else 0.0,
+            customer_fraction=float(customer_fraction) if i in customer_routes else 0.0,
         )
         for i, (o, d) in enumerate(zip(origins, destinations, strict=True))
     )
     return Scenario(network_data=dict(network_data), routes=routes, name=name)
 
 
-def paper_campus_scenario(*, seed: int = 2017, network_seed: int = 2017) -> Scenario:
+def paper_campus_scenario(
+    *, seed: int = 2017, network_seed: int = 2017, customer_fraction: float = 0.5
+) -> Scenario:
     """The paper's simulation on the synthetic ``paper-campus`` network.
 
     :func:`random_routes_scenario` (whose notes say why the customer fraction is 0.5) on
@@ -240,6 +257,8 @@ def paper_campus_scenario(*, seed: int = 2017, network_seed: int = 2017) -> Scen
         Seeds the routes, as :func:`random_routes_scenario` documents.
     network_seed : int, default 2017
         Seed of :func:`app.scenarios.paper_campus_network_data`.
+    customer_fraction : float, default 0.5
+        As :func:`random_routes_scenario` takes it.
 
     Returns
     -------
@@ -248,7 +267,7 @@ def paper_campus_scenario(*, seed: int = 2017, network_seed: int = 2017) -> Scen
     Raises
     ------
     ValueError
-        If a seed is not a non-negative integer.
+        If a seed is not a non-negative integer or `customer_fraction` is outside (0, 1].
 
     Examples
     --------
@@ -261,4 +280,6 @@ def paper_campus_scenario(*, seed: int = 2017, network_seed: int = 2017) -> Scen
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     data = paper_campus_network_data(network_seed)
-    return random_routes_scenario(data, name="paper-campus", seed=seed)
+    return random_routes_scenario(
+        data, name="paper-campus", seed=seed, customer_fraction=customer_fraction
+    )
