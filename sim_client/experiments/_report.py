@@ -89,19 +89,24 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
             "",
             "Diagnostics of the plans (mean ± std over runs): vehicles the plan kept waiting "
             "per horizon, the same in the first horizon, and the share of them waiting at an "
-            "origin of a customer-carrying route.",
+            "origin of a customer-carrying route; at the hour's end, the share of customer "
+            "origins none of whose outgoing links any vehicle drove, and the share never "
+            "observed at the node (no pickup, no non-customer counted).",
             "",
             "| planner | waiting vehicles per horizon | in the first horizon | "
-            "share at customer origins |",
-            "| --- | --- | --- | --- |",
+            "share at customer origins | customer origins undriven | unwatched |",
+            "| --- | --- | --- | --- | --- | --- |",
         ]
         rows = [(_NAMES[n], ride[n]) for n in ("sensing", "expected_value", "oracle")]
         rows += [(f"chance-constrained, eta {k}", r) for k, r in ride["chance_constrained"].items()]
+        none = {"mean": None, "std": None}
         for name, r in rows:
             lines.append(
                 f"| {name} | {_ms(r['waiting_vehicles'])} | "
                 f"{_ms(r.get('waiting_first_horizon', {'mean': None, 'std': None}))} | "
-                f"{_ms(r['waiting_at_customer_origins'])} |"
+                f"{_ms(r['waiting_at_customer_origins'])} | "
+                f"{_ms(r.get('customer_origins_undriven', none))} | "
+                f"{_ms(r.get('customer_origins_unwatched', none))} |"
             )
     lines += [
         "",
@@ -147,11 +152,21 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
     others = [ride[n]["served_fraction"]["mean"] for n in ("sensing", "expected_value")]
     others += list(served.values())
     if oracle is not None and all(v is not None for v in others):
+        paired = comp.get("oracle_vs", {})
+        # Resolved when the oracle beats every planner, paired, by more than 2 SE.
+        margins = [
+            float(p["diff_mean"]) - 2.0 * float(p["diff_se"])
+            for p in paired.values()
+            if p.get("diff_mean") is not None and p.get("diff_se") is not None
+        ]
+        worst = min(paired.values(), key=lambda p: float(p["diff_mean"]), default=None)
         claims.append(
             _Claim(
                 "the oracle serves the most customers (an upper bound)",
                 float(oracle) >= max(float(v) for v in others),
-                f"oracle {_f(oracle)}, best other {_f(max(float(v) for v in others))}",
+                f"oracle {_f(oracle)}, best other {_f(max(float(v) for v in others))}"
+                + (f"; smallest paired margin {_noise(worst)}" if worst is not None else ""),
+                resolved=not paired or bool(margins and min(margins) > 0.0),
             )
         )
 
@@ -189,7 +204,10 @@ def _estimation(results: Mapping[str, Any], lines: list[str], claims: list[_Clai
     s, ev, cc, st = (
         value(n) for n in ("sensing", "expected_value", "chance_constrained", "stationary_counter")
     )
-    if None not in (s, ev, cc):
+    paired = results.get("estimation_comparisons")
+    if paired is not None:
+        _paired_estimation(paired, lines, claims)
+    elif None not in (s, ev, cc):
         assert s is not None and ev is not None and cc is not None
         claims.append(
             _Claim(
@@ -200,7 +218,7 @@ def _estimation(results: Mapping[str, Any], lines: list[str], claims: list[_Clai
             )
         )
     planners = [value(n) for n in ("sensing", "expected_value", "chance_constrained", "oracle")]
-    if st is not None and all(v is not None for v in planners):
+    if paired is None and st is not None and all(v is not None for v in planners):
         low = min(float(v) for v in planners if v is not None)
         claims.append(
             _Claim(
@@ -209,6 +227,48 @@ def _estimation(results: Mapping[str, Any], lines: list[str], claims: list[_Clai
                 f"stationary counter {_f(st)}, best planner {_f(low)}",
             )
         )
+
+
+def _paired_estimation(paired: Mapping[str, Any], lines: list[str], claims: list[_Claim]) -> None:
+    """The estimation claims from final errors paired by run (negative: lower error)."""
+    lines += [
+        "Final error, paired by run (difference ± 2 SE; negative: the first is lower).",
+        "",
+        "| comparison | paired difference of the final MSE |",
+        "| --- | --- |",
+    ]
+    for key, p in paired.items():
+        first, second = key.split("_vs_")
+        lines.append(f"| {_NAMES[first]} - {_NAMES[second]} | {_noise(p)} |")
+    lines.append("")
+
+    def lower(keys: Sequence[str]) -> tuple[bool | None, bool, str]:
+        ps = [paired[k] for k in keys if k in paired]
+        if len(ps) < len(keys) or any(p.get("diff_mean") is None for p in ps):
+            return None, True, "n/a"
+        holds = all(float(p["diff_mean"]) < 0.0 for p in ps)
+        unresolved = any("not resolved" in _noise(p) for p in ps)
+        return holds, not unresolved, "; ".join(_noise(p) for p in ps)
+
+    holds, resolved, detail = lower(["expected_value_vs_sensing", "chance_constrained_vs_sensing"])
+    claims.append(
+        _Claim(
+            "expected value and chance-constrained end with a lower estimation error than sensing",
+            holds,
+            f"paired final MSE, EV and CC minus sensing: {detail}",
+            resolved=resolved,
+        )
+    )
+    keys = [k for k in paired if k.startswith("stationary_counter_vs_")]
+    holds, resolved, detail = lower(keys)
+    claims.append(
+        _Claim(
+            "the stationary counter has the lowest final estimation error",
+            holds,
+            f"paired final MSE, counter minus each planner: {detail}",
+            resolved=resolved,
+        )
+    )
 
 
 def _planner_comparison(results: Mapping[str, Any], lines: list[str], claims: list[_Claim]) -> None:
@@ -289,6 +349,28 @@ def _where_vehicles_waited(results: Mapping[str, Any]) -> list[str]:
     ]
 
 
+def _prior_lines(cfg: Mapping[str, Any]) -> list[str]:
+    prior = cfg.get("prior")
+    if not prior:
+        return []
+    how = (
+        "derived by `app.engine.exploring_prior` (weight one minute of observation, uniform "
+        "fractions, the largest mean that leaves the first expected-value and "
+        f"chance-constrained (eta {cfg['estimation_eta']:g}) plans empty)"
+        if cfg.get("prior_rule") == "exploring"
+        else "given"
+    )
+    rate = 60.0 * float(prior["link_alpha"]) / float(prior["link_beta"])
+    return [
+        f"Prior, the same for every planner and for the stationary counter ({how}): links "
+        f"Gamma({_f(prior['link_alpha'], 4)}, {_f(prior['link_beta'], 4)} s), a mean of "
+        f"{_f(rate, 3)} pedestrians/min; node fractions "
+        f"Beta({_f(prior['fraction_a'])}, {_f(prior['fraction_b'])}). Customer fraction of "
+        f"the customer routes: {_f(cfg.get('customer_fraction', 0.5))}.",
+        "",
+    ]
+
+
 def write_report(
     results: Mapping[str, Any],
     path: Path,
@@ -333,6 +415,7 @@ def write_report(
         f"planner-comparison samples {cfg['samples']}. Standard deviations are population "
         "standard deviations (ddof 0).",
         "",
+        *_prior_lines(cfg),
         "Sensors: "
         + (
             "the paper's, plus the what-if `--waiting-link-counts` (a waiting vehicle also "

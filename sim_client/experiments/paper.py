@@ -69,6 +69,8 @@ _DIAGNOSTICS: Final[tuple[str, ...]] = (
     "waiting_vehicles",
     "waiting_first_horizon",
     "waiting_at_customer_origins",
+    "customer_origins_undriven",
+    "customer_origins_unwatched",
 )
 _EPISODE_KEYS: Final[tuple[str, ...]] = (
     "served_fraction",
@@ -382,15 +384,25 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
     )
     try:
         result = world.run(transport)
+        posteriors = {str(p["node"]): p for p in transport.node_posteriors()}
     finally:
         transport.close()
     origins = {r.origin for r in scenario.routes if r.customer_fraction > 0.0}
+    # At the hour's end: customer origins none of whose outgoing links was driven (their node
+    # posterior is still the prior's, rate beta exactly the link prior's), and those never
+    # observed at the node (no pickup, no non-customer counted).
+    undriven = sum(posteriors[n]["beta"] == prior.link_beta for n in origins)
+    unwatched = sum(
+        posteriors[n]["customers"] + posteriors[n]["non_customers"] == 0 for n in origins
+    )
     waiting = [sum(plan.values()) for plan in result.plans]
     at_origins = sum(v for plan in result.plans for n, v in plan.items() if n in origins)
     return {
         "waiting_vehicles": float(np.mean(waiting)) if waiting else math.nan,
         "waiting_first_horizon": float(waiting[0]) if waiting else math.nan,
         "waiting_at_customer_origins": at_origins / sum(waiting) if sum(waiting) else math.nan,
+        "customer_origins_undriven": undriven / len(origins) if origins else math.nan,
+        "customer_origins_unwatched": unwatched / len(origins) if origins else math.nan,
         "served_fraction": float(result.served_fraction),
         "max_cost": float(result.max_cost),
         "customers": int(result.customers),
@@ -514,6 +526,17 @@ def _aggregate(
                 m: _paired(metric("chance_constrained", ref, m), metric(other, None, m))
                 for m in ("served_fraction", "max_cost")
             }
+        oracle = metric("oracle", None, "served_fraction")
+        comparisons["oracle_vs"] = {
+            "sensing": _paired(oracle, metric("sensing", None, "served_fraction")),
+            "expected_value": _paired(oracle, metric("expected_value", None, "served_fraction")),
+            **{
+                f"chance_constrained_{_eta_key(e)}": _paired(
+                    oracle, metric("chance_constrained", e, "served_fraction")
+                )
+                for e in config.etas
+            },
+        }
         out["comparisons"] = comparisons
     if "estimation" in config.experiments:
         strategies = {
@@ -525,8 +548,16 @@ def _aggregate(
         estimation: dict[str, Any] = {}
         stationary: list[Sequence[float]] = []
         times: list[float] | None = None
+        final: dict[str, list[float]] = {}
         for name, (planner, eta) in strategies.items():
             rows = by_config[(planner, "" if eta is None else _eta_key(eta))]
+            final[name] = [float(r["mse"][-1]) if r["mse"] else math.nan for r in rows]
+            if name == "sensing":
+                # The counter watches the pedestrians only: the same in every episode of a run.
+                final["stationary_counter"] = [
+                    float(r["stationary_mse"][-1]) if r["stationary_mse"] else math.nan
+                    for r in rows
+                ]
             for r in rows:
                 t = [float(x) for x in r["mse_times_s"]]
                 if times is None:
@@ -551,6 +582,15 @@ def _aggregate(
             "mse_std": st.std(axis=0).tolist(),
         }
         out["estimation"] = estimation
+        # Final errors, paired by run: each planner against sensing, the counter against each.
+        out["estimation_comparisons"] = {
+            "expected_value_vs_sensing": _paired(final["expected_value"], final["sensing"]),
+            "chance_constrained_vs_sensing": _paired(final["chance_constrained"], final["sensing"]),
+            **{
+                f"stationary_counter_vs_{name}": _paired(final["stationary_counter"], final[name])
+                for name in strategies
+            },
+        }
     return out
 
 
@@ -699,6 +739,18 @@ def _cli(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sensitivity_cli(args: argparse.Namespace) -> int:
+    from sim_client.experiments._sensitivity import run_sensitivity, write_sensitivity
+
+    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+    _check_jobs(jobs, "loky", None)
+    base = PaperConfig(runs=args.runs, seed=args.seed, scenario=args.scenario)
+    results = run_sensitivity(base, n_jobs=jobs, progress=True)
+    for path in write_sensitivity(results, args.out):
+        print(path, file=sys.stderr)
+    return 0
+
+
 def _report_cli(args: argparse.Namespace) -> int:
     results = json.loads((Path(args.dir) / "results.json").read_text())
     notes = Path(args.notes).read_text() if args.notes else None
@@ -753,6 +805,16 @@ def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     add_dispatch_arguments(paper, eta=False)
     paper.add_argument("--notes", default=None, help="markdown file for the report's Investigation")
     paper.set_defaults(func=_cli)
+    sens = exp_sub.add_parser(
+        "sensitivity",
+        help="the ride-hailing result with other priors, customer fractions and sensors",
+    )
+    sens.add_argument("--runs", type=int, default=40, help="runs per case (default 40)")
+    sens.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    sens.add_argument("--out", required=True, help="output directory")
+    sens.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
+    sens.add_argument("--scenario", choices=_SCENARIOS, default="paper-campus")
+    sens.set_defaults(func=_sensitivity_cli)
     again = exp_sub.add_parser(
         "report", help="write the figures and report.md again from DIR/results.json"
     )

@@ -95,6 +95,7 @@ def test_results_schema() -> None:
         "ride_hailing",
         "comparisons",
         "estimation",
+        "estimation_comparisons",
         "planner_comparison",
     }
     assert res["config"]["runs"] == 4 and res["config"]["seed"] == 3
@@ -221,6 +222,9 @@ def test_malformed_episodes_are_rejected() -> None:
         ({"etas": (0.9, 1.0)}, "etas"),
         ({"samples": 0}, "samples"),
         ({"scenario": "mars"}, "scenario"),
+        ({"customer_fraction": 0.0}, "customer_fraction"),
+        ({"prior_link_alpha": -1.0}, "prior_link_alpha"),
+        ({"prior_link_beta": float("inf")}, "prior_link_beta"),
     ],
 )
 def test_bad_config_is_named(kwargs: dict[str, Any], name: str) -> None:
@@ -284,7 +288,81 @@ def test_single_experiments_write_only_their_figure(tmp_path: Path) -> None:
     ):
         config = PaperConfig(runs=2, experiments=(experiment,), **SMALL)
         res = run_paper(config, episode_fn=fake_episode)
-        assert set(res) - {"config", "comparisons"} == {experiment}
+        assert set(res) - {"config", "comparisons", "estimation_comparisons"} == {experiment}
         out = tmp_path / experiment
         names = {p.name for p in write_outputs(res, out)}
         assert names == {"results.json", "report.md", figure}
+
+
+def test_the_prior_is_the_rules_and_reaches_every_episode() -> None:
+    from app.engine import exploring_prior
+    from sim_client.scenarios import scenario
+
+    for name in ("paper-campus", "mit-tech-square"):
+        config = PaperConfig(runs=2, scenario=name, experiments=EPISODES)
+        net = scenario(name).network()
+        rule = exploring_prior(net, horizon=300.0, eta=0.9)
+        cfg = config.to_dict()
+        assert cfg["prior_rule"] == "exploring"
+        assert cfg["prior"] == {
+            "link_alpha": rule.link_alpha,
+            "link_beta": 60.0,
+            "fraction_a": 1.0,
+            "fraction_b": 1.0,
+        }
+        # Every planner and eta of the experiment plans with the same prior.
+        specs = episode_specs(config)
+        assert {s.prior for s in specs} == {(rule.link_alpha, 60.0, 1.0, 1.0)}
+        assert {s.scenario for s in specs} == {name}
+    given = PaperConfig(runs=1, prior_link_alpha=1.0, customer_fraction=1.0).to_dict()
+    assert (given["prior_rule"], given["prior"]["link_alpha"], given["customer_fraction"]) == (
+        "given",
+        1.0,
+        1.0,
+    )
+
+
+def test_a_real_episode_plans_with_the_spec_prior_and_the_counter_starts_from_it() -> None:
+    from sim_client.experiments import run_episode
+
+    spec = episode_specs(PaperConfig(runs=1, experiments=("estimation",)))[1]
+    assert spec.planner == "expected_value"
+    explore = run_episode(spec)
+    # The exploring prior: nobody waits in horizon 0.
+    assert explore["waiting_first_horizon"] == 0.0
+    flat = run_episode(EpisodeSpec(**{**spec.__dict__, "prior": (1.0, 60.0, 1.0, 1.0)}))
+    assert flat["waiting_first_horizon"] == 5.0
+    # The stationary counter's first sample depends on its prior, and only on it.
+    assert explore["stationary_mse"][0] != flat["stationary_mse"][0]
+
+
+def test_paired_estimation_and_oracle_comparisons() -> None:
+    res = _run(runs=5)
+    est = res["estimation_comparisons"]
+    assert set(est) == {
+        "expected_value_vs_sensing",
+        "chance_constrained_vs_sensing",
+        "stationary_counter_vs_sensing",
+        "stationary_counter_vs_expected_value",
+        "stationary_counter_vs_chance_constrained",
+        "stationary_counter_vs_oracle",
+    }
+    assert all(p["n"] == 5 for p in est.values())
+    oracle = res["comparisons"]["oracle_vs"]
+    assert set(oracle) == {"sensing", "expected_value"} | {
+        f"chance_constrained_{e:g}" for e in ETAS
+    }
+
+
+def test_sensitivity_runs_every_case_and_writes_its_table(tmp_path: Path) -> None:
+    from sim_client.experiments._sensitivity import CASES, run_sensitivity, write_sensitivity
+
+    res = run_sensitivity(PaperConfig(runs=3, seed=1), episode_fn=fake_episode)
+    assert list(res["cases"]) == [name for name, _, _ in CASES]
+    assert res["cases"]["flat prior"]["prior"]["link_alpha"] == 1.0
+    assert res["cases"]["heavier prior"]["prior"]["link_beta"] == 600.0
+    assert res["cases"]["base"]["prior"]["link_alpha"] < 0.05
+    paths = write_sensitivity(res, tmp_path)
+    text = (tmp_path / "sensitivity.md").read_text()
+    assert all(f"| {name} |" in text for name, _, _ in CASES)
+    assert json.loads(paths[0].read_text())["config"]["runs"] == 3
