@@ -41,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # tests.e2e.server: the shared `hailfleet serve` helper
 
+from sim_client.options import DispatchOptions  # noqa: E402
 from sim_client.transports.http import HttpTransport  # noqa: E402
 from sim_client.transports.inprocess import InProcessTransport  # noqa: E402
 from sim_client.world import EpisodeResult, Scenario, World, paper_campus_scenario  # noqa: E402
@@ -65,14 +66,19 @@ def in_process_episode(
 ) -> tuple[float, float, EpisodeResult]:
     """One simulated hour in process: (wall s, CPU s, result), from building the world."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    world = World(scenario, rng=np.random.default_rng(seed))
+    options = DispatchOptions()  # the service's defaults: eta 0.9, the exploring prior
+    net = scenario.network()
+    world = World(
+        scenario, rng=np.random.default_rng(seed), prior=options.prior(net, scenario.horizon_s)
+    )
     transport = InProcessTransport(
         scenario.network_data,
         planner=planner,
-        eta=0.9,
+        eta=options.eta,
         horizon_s=scenario.horizon_s,
         route_links=scenario.route_links,
         true_counts=world.true_customer_counts if planner == "oracle" else None,
+        settings=options.settings(net, scenario.horizon_s),
     )
     try:
         result = world.run(transport)

@@ -1,5 +1,6 @@
 """Migrations: an empty database goes to head, back to base, and to head again; on SQLite and
-PostgreSQL; and the migrated schema is exactly the ORM's."""
+PostgreSQL; each migration goes down and up again (existing rows kept); and the migrated schema
+is exactly the ORM's."""
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ from app.models import Base, ServiceState
 from tests.conftest import PG_ENV, _admin_exec
 
 TABLES = set(Base.metadata.tables)
+HEAD = "0003"
 
 
 @pytest.fixture(params=["sqlite", "postgres"])
@@ -71,7 +73,7 @@ def test_upgrade_downgrade_upgrade(empty_url: str) -> None:
     assert _tables(empty_url) == set()
     migrate.upgrade(empty_url)
     assert _tables(empty_url) == TABLES | {"alembic_version"}
-    assert _version(empty_url) == "0002"
+    assert _version(empty_url) == HEAD
     engine = create_engine(empty_url)
     with engine.connect() as conn:
         # The first migration seeds the one service-state row.
@@ -84,10 +86,10 @@ def test_upgrade_downgrade_upgrade(empty_url: str) -> None:
 
     migrate.upgrade(empty_url)
     assert _tables(empty_url) == TABLES | {"alembic_version"}
-    assert _version(empty_url) == "0002"
+    assert _version(empty_url) == HEAD
     # Upgrading a database at head is a no-op.
     migrate.upgrade(empty_url)
-    assert _version(empty_url) == "0002"
+    assert _version(empty_url) == HEAD
 
 
 def test_migrated_schema_matches_the_models(empty_url: str) -> None:
@@ -118,6 +120,49 @@ def test_the_second_migration_goes_down_to_the_first_and_back(empty_url: str) ->
         columns = {c["name"] for c in inspect(conn).get_columns("vehicles")}
     engine.dispose()
     assert "last_link" not in columns
-    migrate.upgrade(empty_url)
+    migrate.upgrade(empty_url, "0002")
     assert _version(empty_url) == "0002"
+    assert _schema_differences(empty_url) != []  # observed_until_us comes with 0003
+    migrate.upgrade(empty_url)
+    assert _version(empty_url) == HEAD
+    assert _schema_differences(empty_url) == []
+
+
+def test_the_third_migration_gives_existing_nodes_a_zero_watermark_and_goes_back(
+    empty_url: str,
+) -> None:
+    migrate.upgrade(empty_url, "0002")
+    engine = create_engine(empty_url)
+    with engine.begin() as conn:
+        conn.execute(
+            text(
+                "INSERT INTO networks (id, name, data, n_nodes, n_links, current) "
+                "VALUES (1, 'n', '{}', 2, 0, true)"
+            )
+        )
+        conn.execute(
+            text(
+                "INSERT INTO node_stats (network_id, node_index, customers, non_customers) "
+                "VALUES (1, 0, 3, 7), (1, 1, 0, 2)"
+            )
+        )
+    migrate.upgrade(empty_url)
+    assert _version(empty_url) == HEAD
+    with engine.connect() as conn:
+        rows = conn.execute(
+            text(
+                "SELECT node_index, customers, non_customers, observed_until_us FROM node_stats "
+                "ORDER BY node_index"
+            )
+        ).all()
+    assert [tuple(r) for r in rows] == [(0, 3, 7, 0), (1, 0, 2, 0)]
+    migrate.downgrade(empty_url, "0002")
+    assert _version(empty_url) == "0002"
+    with engine.connect() as conn:
+        columns = {c["name"] for c in inspect(conn).get_columns("node_stats")}
+        kept = conn.execute(text("SELECT sum(non_customers) FROM node_stats")).scalar_one()
+    engine.dispose()
+    assert "observed_until_us" not in columns and kept == 9
+    migrate.upgrade(empty_url)
+    assert _version(empty_url) == HEAD
     assert _schema_differences(empty_url) == []

@@ -3,8 +3,11 @@
 Posteriors are stored as *sufficient statistics* (pedestrians counted and observation time on
 links; customers picked up and non-customers seen at nodes), all integers (time in
 microseconds), so that they are exact and independent of the order in which concurrent batches
-commit; the hyperparameters are the configured prior plus these sums.  The append-only
-``batches`` table is the event log every statistic can be rebuilt from.
+commit; the hyperparameters are the configured prior plus these sums.  The one exception is a
+node's non-customers, whose observation windows are merged against the node's watermark
+(``observed_until_us``) so that co-located shuttles count each pedestrian once: batches with
+node windows are applied in the order of the log.  The append-only ``batches`` table is the
+event log every statistic can be rebuilt from.
 """
 
 from __future__ import annotations
@@ -64,7 +67,13 @@ class LinkStat(Base):
 
 
 class NodeStat(Base):
-    """Customers picked up and non-customers seen, summed per node of a network."""
+    """Customers picked up and non-customers seen, summed per node of a network.
+
+    ``observed_until_us`` is the node's watermark: the latest end (event time, us) of a
+    node-observation window counted there, 0 before any.  A window counts only its part after
+    it, so pedestrians seen by several shuttles at once count once
+    (:mod:`app.observations.windows`).
+    """
 
     __tablename__ = "node_stats"
 
@@ -72,6 +81,7 @@ class NodeStat(Base):
     node_index: Mapped[int] = mapped_column(Integer, primary_key=True)
     customers: Mapped[int] = mapped_column(BigInteger, default=0)
     non_customers: Mapped[int] = mapped_column(BigInteger, default=0)
+    observed_until_us: Mapped[int] = mapped_column(BigInteger, default=0, server_default="0")
 
 
 class HailCount(Base):

@@ -1,20 +1,24 @@
 """A batch resolved against a network: what it adds to the sufficient statistics.
 
 Pure: used both when a batch is accepted and when the statistics are rebuilt from the log, so
-the two cannot disagree.
+the two cannot disagree.  Node observations are the one part that depends on what was counted
+before: :func:`resolve` lists their windows, and :func:`count_node_windows` counts them against
+the nodes' watermarks (:mod:`app.observations.windows`) before the delta is stored.
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from app.engine import Network
 from app.errors import Invalid
 from app.observations.schemas import BatchCreate
+from app.observations.windows import NodeWindow, count_windows
 
-__all__ = ["Delta", "resolve"]
+__all__ = ["Delta", "count_node_windows", "resolve"]
 
 
 @dataclass
@@ -24,7 +28,13 @@ class Delta:
     link_pedestrians: Counter[int] = field(default_factory=Counter)
     link_window_us: Counter[int] = field(default_factory=Counter)
     node_customers: Counter[int] = field(default_factory=Counter)
+    # Filled by count_node_windows from node_windows: what the windows add once clipped to
+    # their nodes' watermarks, and the nodes' new watermarks (us).
     node_non_customers: Counter[int] = field(default_factory=Counter)
+    node_observed_until: dict[int, int] = field(default_factory=dict)
+    # Every node observation as (node index, start us, end us, non-customers), in the order
+    # they are applied: by time, then position in the batch.
+    node_windows: list[NodeWindow] = field(default_factory=list)
     hails: Counter[tuple[int, int]] = field(default_factory=Counter)  # (node, horizon)
     # The vehicle's latest reported state: (time, order, node index, "free" | "serving", x, y).
     state: tuple[float, int, int, str, float | None, float | None] | None = None
@@ -87,18 +97,27 @@ def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
         link_times.append((time, i, link))
     d.link_pedestrians.update(pedestrians)
     d.link_window_us.update(window_us)
-    node_index = net.node_index
-    non_customers: dict[int, int] = {}
-    for i, no in enumerate(batch.node_observations):
-        try:
-            node = node_index(no.node)
-        except ValueError:
-            _node(net, no.node, "node_observations", i)
-            raise
-        if no.time > event_time:
-            _time(no.time, event_time, "node_observations", i)
-        non_customers[node] = non_customers.get(node, 0) + no.non_customers
-    d.node_non_customers.update(non_customers)
+    if batch.node_observations:
+        node_index = net.node_index
+        windows: list[NodeWindow] = []
+        times: list[float] = []
+        for i, no in enumerate(batch.node_observations):
+            try:
+                node = node_index(no.node)
+            except ValueError:
+                _node(net, no.node, "node_observations", i)
+                raise
+            time = no.time
+            if time > event_time:
+                _time(time, event_time, "node_observations", i)
+            end = round(time * 1e6)
+            # At least 1 us, as link windows.
+            windows.append((node, end - (round(no.window_s * 1e6) or 1), end, no.non_customers))
+            times.append(time)
+        if times != sorted(times):  # usually listed in time order already
+            # By time, then position: the sort is stable.
+            windows = [windows[i] for i in sorted(range(len(times)), key=times.__getitem__)]
+        d.node_windows = windows
     events: list[tuple[float, int, int, str, float | None, float | None]] = []
     for i, pu in enumerate(batch.pickups):
         node = _node(net, pu.node, "pickups", i)
@@ -125,3 +144,15 @@ def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
         + (batch.status is not None)
     )
     return d
+
+
+def count_node_windows(delta: Delta, watermarks: Mapping[int, int]) -> None:
+    """Count the node windows of `delta` against the nodes' `watermarks` (0 if absent).
+
+    Sets ``delta.node_non_customers`` (the clipped counts, zeros included) and
+    ``delta.node_observed_until`` (the new watermarks) by
+    :func:`app.observations.windows.count_windows`; ingest calls it with the stored
+    watermarks, the log replay with those of the batches replayed before.
+    """
+    counted, delta.node_observed_until = count_windows(delta.node_windows, watermarks)
+    delta.node_non_customers = Counter(counted)

@@ -1,4 +1,9 @@
-"""Recompute every statistic from the event log and compare it with what is stored."""
+"""Recompute every statistic from the event log and compare it with what is stored.
+
+The log is replayed in its order (batch id), which is the order ingest applied the batches
+in: node windows are counted against the watermarks the batches before them left, so the
+node watermarks are compared too.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ from sqlalchemy.orm import Session
 
 from app.engine import Network
 from app.models import Batch, HailCount, LinkStat, NetworkRecord, NodeStat
-from app.observations.delta import resolve
+from app.observations.delta import count_node_windows, resolve
 from app.observations.schemas import read_logged
 
 __all__ = ["Rebuild", "rebuild"]
@@ -32,8 +37,8 @@ def _reconcile(
     model: type[LinkStat] | type[NodeStat],
     kind: str,
     ids: tuple[str, ...],
-    columns: tuple[str, str],
-    expected: dict[int, tuple[int, int]],
+    columns: tuple[str, ...],
+    expected: dict[int, tuple[int, ...]],
     *,
     fix: bool,
 ) -> None:
@@ -81,11 +86,17 @@ def rebuild(session: Session, horizon_s: float, route_links: int, *, fix: bool) 
         win: Counter[int] = Counter()
         cus: Counter[int] = Counter()
         non: Counter[int] = Counter()
+        marks: dict[int, int] = {}  # the node watermarks as the log implies them so far
         hails: Counter[tuple[int, int]] = Counter()
+        # In log order: the order ingest applied them in (node windows are counted against
+        # the watermarks of the batches before; see SqlStore.lock_node_windows).
         for batch in session.scalars(
             select(Batch).where(Batch.network_id == record.id).order_by(Batch.id)
         ):
             d = resolve(read_logged(batch.body), net, horizon_s)
+            if d.node_windows:
+                count_node_windows(d, marks)
+                marks.update(d.node_observed_until)
             ped.update(d.link_pedestrians)
             win.update(d.link_window_us)
             cus.update(d.node_customers)
@@ -110,8 +121,8 @@ def rebuild(session: Session, horizon_s: float, route_links: int, *, fix: bool) 
             NodeStat,
             "node",
             net.node_ids,
-            ("customers", "non_customers"),
-            {i: (cus[i], non[i]) for i in range(net.n_nodes)},
+            ("customers", "non_customers", "observed_until_us"),
+            {i: (cus[i], non[i], marks.get(i, 0)) for i in range(net.n_nodes)},
             fix=fix,
         )
         stored = {

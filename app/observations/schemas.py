@@ -34,7 +34,13 @@ class LinkCountIn(BaseModel):
 
 
 class NodeObservationIn(BaseModel):
-    """Non-customer pedestrians seen arriving at a node while the vehicle was there."""
+    """Non-customer pedestrians who arrived at a node in the window (time - window_s, time],
+    seen by the vehicle waiting there.
+
+    Counted once however many vehicles report the same time: each node keeps the latest end of
+    the windows it counted, and a window counts only its share after that (nothing if it ends
+    before it), so report promptly and in event-time order.
+    """
 
     model_config = _STRICT
 

@@ -9,7 +9,7 @@ import numpy.typing as npt
 
 from app.dispatching.routes import route_done
 from app.errors import Conflict, Invalid, TooLarge
-from app.observations.delta import Delta, resolve
+from app.observations.delta import Delta, count_node_windows, resolve
 from app.observations.schemas import BatchAck, BatchCreate, read_logged
 from app.store import Context, OrderRow, Store, VehicleRow
 
@@ -29,7 +29,9 @@ def ingest(
 
     The batch is logged first (a retry finds its (vehicle, seq) taken, the one extra read is
     on that path), then validated, then applied: any error undoes the whole transaction, log
-    entry included, and the caller's transaction makes the writes one unit.  The caller counts
+    entry included, and the caller's transaction makes the writes one unit.  Node
+    observations are counted against their nodes' watermarks, each pedestrian once however
+    many shuttles saw it (:mod:`app.observations.windows`).  The caller counts
     the observations of a new batch in ``ctx.metrics`` once its transaction has committed.
 
     Parameters
@@ -56,6 +58,10 @@ def ingest(
         + len(batch.dropoffs)
     )
     network_id, net = store.current_network()
+    if batch.node_observations:
+        # Before the batch is logged: batches with node windows are then logged in the order
+        # they are applied, which is the order the log replay counts them in.
+        store.lock_node_windows()
     inserted = store.log_batch(
         vehicle_id=vehicle_id,
         seq=batch.seq,
@@ -83,6 +89,10 @@ def ingest(
             field="event_time",
         )
     delta = resolve(batch, net, settings.horizon_s)
+    if delta.node_windows:
+        # Every node the batch adds to (its pickups' too) is locked at once, in index order.
+        nodes = sorted({w[0] for w in delta.node_windows} | delta.node_customers.keys())
+        count_node_windows(delta, store.node_watermarks(network_id, nodes))
     store.add_stats(network_id, delta)
     changed = _apply_state(store, vehicle_id, delta, net.link_destination)
     clock = store.advance(batch.event_time, fleet_changed=changed)

@@ -9,7 +9,7 @@ tables in Python objects, for simulations that run the dispatcher in process.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Protocol
@@ -126,8 +126,33 @@ class Store(Protocol):
         """Append a batch to the log; False if (vehicle, seq) is already there."""
         ...
 
+    def lock_node_windows(self) -> None:
+        """Take the turn of batches with node observations, until the transaction ends.
+
+        Called before such a batch is logged.  Node windows are counted against watermarks
+        (:mod:`app.observations.windows`), so their result depends on the order batches are
+        applied, and the log replay applies them in log order: the lock makes the two orders
+        the same.  An advisory transaction lock on PostgreSQL; a no-op where writers are
+        serial anyway (SQLite, memory).
+        """
+        ...
+
+    def node_watermarks(self, network_id: int, nodes: Sequence[int]) -> dict[int, int]:
+        """The watermark (``observed_until_us``) of each of `nodes` (sorted, distinct).
+
+        The rows are locked until the transaction ends (on PostgreSQL, in index order, as
+        :meth:`add_stats` locks them): pass every node the batch adds to, not only those of
+        its windows, so that they are all locked at once.  A node without a row reads 0.
+        """
+        ...
+
     def add_stats(self, network_id: int, delta: Delta) -> None:
-        """Add `delta` to the statistics, safely under concurrent writers."""
+        """Add `delta` to the statistics, safely under concurrent writers.
+
+        Node windows must have been counted (:func:`app.observations.delta.count_node_windows`):
+        their clipped counts are added and the nodes' watermarks move to
+        ``delta.node_observed_until``.
+        """
         ...
 
     def advance(self, event_time: float, *, fleet_changed: bool) -> float:

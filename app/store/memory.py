@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
@@ -50,6 +50,7 @@ class _Tables:
     window_us: Counter[int] = field(default_factory=Counter)
     customers: Counter[int] = field(default_factory=Counter)
     non_customers: Counter[int] = field(default_factory=Counter)
+    observed_until_us: dict[int, int] = field(default_factory=dict)
     hails: Counter[tuple[int, int]] = field(default_factory=Counter)
     vehicles: dict[str, VehicleRow] = field(default_factory=dict)
     positions: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -122,13 +123,23 @@ class MemoryStore:
         self._t.batches[key] = (digest, n_observations, body)
         return True
 
+    def lock_node_windows(self) -> None:
+        """A no-op: transactions are serialised by the stores' lock."""
+
+    def node_watermarks(self, network_id: int, nodes: Sequence[int]) -> dict[int, int]:
+        marks = self._t.observed_until_us
+        return {i: marks.get(i, 0) for i in nodes}
+
     def add_stats(self, network_id: int, delta: Delta) -> None:
         t = self._t
+        if delta.node_windows and not delta.node_observed_until:
+            raise ValueError("the node windows of the delta were not counted")
         for table, d in (
             (t.pedestrians, delta.link_pedestrians),
             (t.window_us, delta.link_window_us),
             (t.customers, delta.node_customers),
             (t.non_customers, delta.node_non_customers),
+            (t.observed_until_us, delta.node_observed_until),
             (t.hails, delta.hails),
         ):
             for key in d:
@@ -137,7 +148,13 @@ class MemoryStore:
         t.window_us.update(delta.link_window_us)
         t.customers.update(delta.node_customers)
         t.non_customers.update(delta.node_non_customers)
+        for i, mark in delta.node_observed_until.items():
+            t.observed_until_us[i] = max(t.observed_until_us.get(i, 0), mark)
         t.hails.update(delta.hails)
+
+    def watermarks(self) -> dict[int, int]:
+        """The watermark (us) of every node that has one."""
+        return dict(self._t.observed_until_us)
 
     def advance(self, event_time: float, *, fleet_changed: bool) -> float:
         self._keep_scalars()

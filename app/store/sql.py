@@ -276,24 +276,70 @@ _LINKS = Precompiled(
         window_us=LinkStat.window_us + bindparam("b_2"),
     )
 )
+_NODES_SET = update(NodeStat).where(
+    NodeStat.network_id == bindparam("b_net"), NodeStat.node_index == bindparam("b_i")
+)
 _NODES = Precompiled(
-    update(NodeStat)
-    .where(NodeStat.network_id == bindparam("b_net"), NodeStat.node_index == bindparam("b_i"))
-    .values(
+    _NODES_SET.values(
         customers=NodeStat.customers + bindparam("b_1"),
         non_customers=NodeStat.non_customers + bindparam("b_2"),
     )
 )
+# With node windows the watermarks move too, to the larger of theirs and the delta's (SQLite's
+# two-argument max() is the scalar one).  Batches without node windows keep _NODES.
+_NODES_MARKED = Precompiled(
+    _NODES_SET.values(
+        customers=NodeStat.customers + bindparam("b_1"),
+        non_customers=NodeStat.non_customers + bindparam("b_2"),
+        observed_until_us=func.max(NodeStat.observed_until_us, bindparam("b_3")),
+    )
+)
+_MARKS_COLUMNS = (NodeStat.node_index, NodeStat.observed_until_us)
+# SQLite: the rows of an index range (a primary-key range scan: twice as fast as a list of
+# indexes for the few nodes of a batch), or, when the nodes are few in a wide range, the
+# indexes as one JSON array (one statement, compiled once, whatever their number).
+_SQLITE_WATERMARKS_RANGE = Precompiled(
+    select(*_MARKS_COLUMNS).where(
+        NodeStat.network_id == bindparam("b_net"),
+        NodeStat.node_index.between(bindparam("b_lo"), bindparam("b_hi")),
+    )
+)
+# PostgreSQL: as an array, the rows locked in index order, as _PG_NODES locks them.
+_NODE_WATERMARKS = Precompiled(
+    {
+        "sqlite": select(*_MARKS_COLUMNS).where(
+            NodeStat.network_id == bindparam("b_net"),
+            NodeStat.node_index.in_(
+                select(func.json_each(bindparam("b_i")).table_valued("value").c.value)
+            ),
+        ),
+        "postgresql": select(*_MARKS_COLUMNS)
+        .where(
+            NodeStat.network_id == bindparam("b_net"),
+            NodeStat.node_index == any_(bindparam("b_i", type_=ARRAY(BigInteger))),
+        )
+        .order_by(NodeStat.node_index)
+        .with_for_update(key_share=True),
+    }
+)
+# The key of the PostgreSQL advisory lock that batches with node observations take before
+# they are logged (see SqlStore.lock_node_windows): any fixed 64-bit number ("hailnode").
+NODE_WINDOWS_LOCK = 0x6861_696C_6E6F_6465
+_LOCK_NODE_WINDOWS = Precompiled(
+    {"postgresql": select(func.pg_advisory_xact_lock(bindparam("b_key", type_=BigInteger)))}
+)
 
 
 def _pg_bulk_add(
-    table: Any, index: Any, first: Any, second: Any
+    table: Any, index: Any, first: Any, second: Any, mark: Any = None
 ) -> tuple[Precompiled, Precompiled]:
     """PostgreSQL statements adding arrays of increments to a statistics table in one go: a
     lock of the rows in index order (concurrent writers then lock them in the same order, so
     they cannot deadlock), then one ``UPDATE ... FROM unnest(...)``.  psycopg's ``executemany``
-    costs about 30 us of Python per row."""
-    arrays = {name: bindparam(name, type_=ARRAY(BigInteger)) for name in ("b_i", "b_1", "b_2")}
+    costs about 30 us of Python per row.  With `mark`, that column is also moved to the
+    larger of it and the array ``b_3``."""
+    names = ("b_i", "b_1", "b_2") if mark is None else ("b_i", "b_1", "b_2", "b_3")
+    arrays = {name: bindparam(name, type_=ARRAY(BigInteger)) for name in names}
     lock = (
         select(index)
         .where(table.c.network_id == bindparam("b_net"), index == any_(arrays["b_i"]))
@@ -304,11 +350,13 @@ def _pg_bulk_add(
         func.unnest(arrays["b_i"]).label("i"),
         func.unnest(arrays["b_1"]).label("a"),
         func.unnest(arrays["b_2"]).label("b"),
+        *([] if mark is None else [func.unnest(arrays["b_3"]).label("w")]),
     ).subquery("d")
+    values = {first: first + d.c.a, second: second + d.c.b}
+    if mark is not None:
+        values[mark] = func.greatest(mark, d.c.w)
     add = (
-        update(table)
-        .where(table.c.network_id == bindparam("b_net"), index == d.c.i)
-        .values({first: first + d.c.a, second: second + d.c.b})
+        update(table).where(table.c.network_id == bindparam("b_net"), index == d.c.i).values(values)
     )
     return Precompiled({"postgresql": lock}), Precompiled({"postgresql": add})
 
@@ -318,6 +366,13 @@ _PG_LINKS = _pg_bulk_add(
 )
 _PG_NODES = _pg_bulk_add(
     NodeStat.__table__, NodeStat.node_index, NodeStat.customers, NodeStat.non_customers
+)
+_PG_NODES_MARKED = _pg_bulk_add(
+    NodeStat.__table__,
+    NodeStat.node_index,
+    NodeStat.customers,
+    NodeStat.non_customers,
+    NodeStat.observed_until_us,
 )
 _BATCH_COLUMNS = (
     "vehicle_id",
@@ -456,14 +511,52 @@ class SqlStore:
         params = {f"b_{c}": values[c] for c in _BATCH_COLUMNS}
         return _INSERT_BATCH.execute(self._conn, params).first() is not None
 
+    def lock_node_windows(self) -> None:
+        if self._dialect() == "postgresql":
+            # Node windows are counted against the watermarks their batch finds, so their
+            # result depends on the order batches are applied, and `hailfleet db rebuild`
+            # replays the log by id.  Concurrent transactions could apply batches in another
+            # order than their ids (each locks its node rows when it gets there), and the
+            # replay would then differ.  This lock, held to the end of the transaction and
+            # taken before the batch is logged, serializes the batches with node windows from
+            # before their ids are drawn until they commit: their log order is the order
+            # they were applied in.  Batches without node windows do not take it.
+            _LOCK_NODE_WINDOWS.execute(self._conn, {"b_key": NODE_WINDOWS_LOCK})
+
+    def node_watermarks(self, network_id: int, nodes: Sequence[int]) -> dict[int, int]:
+        if not nodes:
+            return {}
+        nodes = list(nodes)
+        marks = dict.fromkeys(nodes, 0)
+        if self._dialect() == "postgresql":
+            params: dict[str, Any] = {"b_net": network_id, "b_i": nodes}
+            marks.update(_NODE_WATERMARKS.execute(self._conn, params).all())
+            return marks
+        lo, hi = min(nodes), max(nodes)
+        if hi - lo < 4 * len(nodes) + 32:
+            params = {"b_net": network_id, "b_lo": lo, "b_hi": hi}
+            rows = _SQLITE_WATERMARKS_RANGE.execute(self._conn, params).all()
+            marks.update((i, mark) for i, mark in rows if i in marks)
+        else:
+            params = {"b_net": network_id, "b_i": json.dumps(nodes)}
+            marks.update(_NODE_WATERMARKS.execute(self._conn, params).all())
+        return marks
+
     def add_stats(self, network_id: int, delta: Delta) -> None:
         conn = self._conn
         postgres = self._dialect() == "postgresql"
-        for updates, bulk, first, second in (
-            (_LINKS, _PG_LINKS, delta.link_pedestrians, delta.link_window_us),
-            (_NODES, _PG_NODES, delta.node_customers, delta.node_non_customers),
+        marks = delta.node_observed_until
+        if delta.node_windows and not marks:
+            raise ValueError("the node windows of the delta were not counted")
+        # Nodes first, then links: a batch with node windows has locked its node rows already
+        # (node_watermarks), and every writer must lock them in the same order (PostgreSQL).
+        nodes = (_NODES_MARKED, _PG_NODES_MARKED) if marks else (_NODES, _PG_NODES)
+        for (updates, bulk), first, second, third in (
+            (nodes, delta.node_customers, delta.node_non_customers, marks),
+            ((_LINKS, _PG_LINKS), delta.link_pedestrians, delta.link_window_us, None),
         ):
             # Rows in index order: concurrent writers lock them in the same order (PostgreSQL).
+            # (Every node of the watermarks has a count, if only 0: no third key set.)
             rows = sorted(first.keys() | second.keys())
             if not rows:
                 continue
@@ -472,13 +565,16 @@ class SqlStore:
                 "b_1": [first[i] for i in rows],
                 "b_2": [second[i] for i in rows],
             }
+            if third:
+                # 0 for a node with pickups only: max() keeps its watermark (never below 0).
+                columns["b_3"] = [third.get(i, 0) for i in rows]
             if postgres:
                 lock, add = bulk
                 lock.execute(conn, {"b_net": network_id, "b_i": rows})
                 add.execute(conn, {"b_net": network_id, **columns})
             else:
                 updates.executemany_columns(conn, columns, b_net=network_id)
-        insert_ = postgresql.insert if self._dialect() == "postgresql" else sqlite.insert
+        insert_ = postgresql.insert if postgres else sqlite.insert
         for (node, horizon), served in sorted(delta.hails.items()):
             stmt = insert_(HailCount).values(
                 network_id=network_id, node_index=node, horizon=horizon, served=served

@@ -63,7 +63,7 @@ def _observed(client: TestClient) -> tuple[dict[str, Any], str, str]:
             node,
             10.0,
             link_counts=counts,
-            node_observations=[{"node": node, "non_customers": 6, "window_s": 60.0, "time": 10}],
+            node_observations=[{"node": node, "non_customers": 6, "window_s": 10.0, "time": 10}],
             pickups=[{"node": node, "time": 10.0}],
         ),
     )

@@ -23,6 +23,7 @@ from app.db import create_db_engine, create_session_factory
 from app.observations.rebuild import rebuild
 from tests.conftest import ADMIN, make_settings
 from tests.e2e.server import Server, Totals, logged_batches, random_batch, stored_totals
+from tests.observations.reference import log_totals
 
 VEHICLES = 6
 ROUNDS = 2  # kill, restart, verify; twice
@@ -119,10 +120,13 @@ def _rebuild_differences(url: str) -> tuple[int, list[str]]:
         engine.dispose()
 
 
-def _expected(bodies: dict[Key, dict[str, Any]], keys: set[Key]) -> Totals:
+def _expected(bodies: dict[Key, dict[str, Any]], keys: set[Key], url: str) -> Totals:
+    """The sums of the batches `keys` as sent; node non-customers as the log replays them (a
+    node's overlapping windows count once, in the order the batches were applied)."""
     out = Totals()
     for key in keys:
-        out.add(bodies[key])
+        out.add({**bodies[key], "node_observations": []})
+    out.non_customers = log_totals(url)[0].non_customers
     return out
 
 
@@ -172,7 +176,7 @@ def test_sigkill_mid_stream_loses_no_acknowledged_batch(database_url: str, tmp_p
                 f"batches had committed"
             )
             # Whole batches only: the statistics are exactly the sums of the logged batches.
-            assert stored_totals(database_url) == _expected(sent, set(log))
+            assert stored_totals(database_url) == _expected(sent, set(log), database_url)
             batches, differences = _rebuild_differences(database_url)
             assert differences == [] and batches == len(log)
 
@@ -188,7 +192,7 @@ def test_sigkill_mid_stream_loses_no_acknowledged_batch(database_url: str, tmp_p
                         assert r.json()["duplicate"] is (_attempt == 1 or key in log)
                     next_seq[vid] = max(next_seq[vid], seq + 1)
             accepted |= set(log) | stream.unacked
-            assert stored_totals(database_url) == _expected(sent, accepted)
+            assert stored_totals(database_url) == _expected(sent, accepted, database_url)
             batches, differences = _rebuild_differences(database_url)
             assert differences == [] and batches == len(accepted)
 

@@ -1,7 +1,9 @@
 """Concurrent clients lose no update: a real ``hailfleet serve`` process, many vehicles posting at
 once to the SAME links and nodes, on SQLite and PostgreSQL.  The stored sufficient statistics
-must be the exact sums; no request may fail with a 5xx; concurrent retries of one batch count
-once; and ``rebuild --check`` run while the writes go on sees a consistent snapshot."""
+must be the exact sums (node windows: counted against the watermarks in log order, which must
+be the order they were applied in); no request may fail with a 5xx; concurrent retries of one
+batch count once; and ``rebuild --check`` run while the writes go on sees a consistent
+snapshot."""
 
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import pytest
 from app import cli
 from tests.conftest import ADMIN
 from tests.e2e.server import Server, Totals, logged_batches, stored_totals
+from tests.observations.reference import log_totals, stored_watermarks
 
 VEHICLES = 6
 BATCHES = 30
@@ -34,8 +37,15 @@ def _batch(rng: random.Random, seq: int, links: list[str], nodes: list[str]) -> 
             for link in links[:4]
         ]
         + [{"link": rng.choice(links), "pedestrians": 1, "window_s": 0.125, "time": t}],
+        # The same hot nodes too, with overlapping windows of several lengths: what each counts
+        # depends on the order they are applied in.
         "node_observations": [
-            {"node": node, "non_customers": rng.randint(0, 3), "window_s": 10.0, "time": t}
+            {
+                "node": node,
+                "non_customers": rng.randint(0, 9),
+                "window_s": rng.choice((0.5, 1.5, 10.0)),
+                "time": t,
+            }
             for node in nodes[:3]
         ],
         "pickups": [{"node": nodes[0], "time": t}],
@@ -119,11 +129,22 @@ def test_concurrent_vehicles_lose_no_update(
         assert len(acks) == VEHICLES * BATCHES
         assert all(sorted(dups) == [False, True] for dups in acks.values()), acks
 
-        expected = Totals()
+        summed = Totals()
         for order in plans.values():
             for body in order:
-                expected.add(body)
-        assert stored_totals(database_url) == expected
+                summed.add(body)
+        # Links, pickups and hails: the exact sums.  Node windows: the log replayed in id order
+        # (one order of application among many: the watermarks make them count differently).
+        expected, marks = log_totals(database_url)
+        stored = stored_totals(database_url)
+        assert stored == expected
+        assert stored_watermarks(database_url) == marks
+        for name in ("pedestrians", "window_us", "customers", "hails"):
+            assert getattr(stored.clean(), name) == getattr(summed.clean(), name), name
+        # Co-located shuttles: the hot nodes count far fewer than the sums of the reports.
+        for node in nodes[:3]:
+            assert 0 < stored.non_customers[node] < summed.non_customers[node] / 2
+        assert marks == dict.fromkeys(nodes[:3], BATCHES * 1_000_000)
         log = logged_batches(database_url)
         assert len(log) == VEHICLES * BATCHES and all(n == 1 for n, _ in log.values())
 

@@ -1,8 +1,9 @@
 """The event log and ``hailfleet db rebuild``: every posterior can be recomputed from the log.
 
 After any sequence of accepted, retried and rejected batches the stored statistics are exactly
-what replaying the log gives (and what the client-side sums of the accepted batches give);
-``rebuild --check`` reports a tampered statistic and exits 1, ``rebuild`` repairs it.
+what replaying the log gives (and what the client-side sums of the accepted batches give, node
+windows counted against their nodes' watermarks); ``rebuild --check`` reports a tampered
+statistic or watermark and exits 1, ``rebuild`` repairs it.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from app.observations.rebuild import Rebuild, rebuild
 from app.settings import Settings
 from tests.conftest import register
 from tests.e2e.server import Totals, logged_batches, random_batch, stored_totals
+from tests.observations.reference import log_totals, replay, stored_watermarks, windows_of
 
 
 def _ids(client: TestClient) -> tuple[list[str], list[str]]:
@@ -54,6 +56,7 @@ def test_random_batches_rebuild_to_the_stored_posteriors(
     fleet = [register(client, f"v{i}") for i in range(4)]
     seqs = {vid: itertools.count(1) for vid, _ in fleet}
     expected = Totals()
+    marks: dict[str, int] = {}
     accepted: dict[tuple[str, int], dict[str, Any]] = {}
     t = 0.0
     for _ in range(240):
@@ -70,7 +73,10 @@ def test_random_batches_rebuild_to_the_stored_posteriors(
         r = _post(client, vid, auth, body)
         assert r.status_code == 200, r.text
         assert r.json()["duplicate"] is False
-        expected.add(body)
+        # Node windows: against the watermarks of the batches accepted before (the reference).
+        expected.add({**body, "node_observations": []})
+        counted, marks = replay(windows_of(body), marks)
+        expected.non_customers.update(counted)
         accepted[(vid, seq)] = body
         if kind > 0.85:
             again = _post(client, vid, auth, body)
@@ -79,6 +85,7 @@ def test_random_batches_rebuild_to_the_stored_posteriors(
             assert _post(client, vid, auth, changed).status_code == 409
 
     assert stored_totals(database_url) == expected
+    assert stored_watermarks(database_url) == {n: m for n, m in marks.items() if m}
     log = logged_batches(database_url)
     assert set(log) == set(accepted)
     assert all(n == 1 for n, _body in log.values())
@@ -305,3 +312,55 @@ def test_a_body_in_utf16_is_logged_as_its_canonical_json(
     engine.dispose()
     assert "\x00" not in logged and json.loads(logged)["link_counts"][0]["link"] == links[0]
     assert _rebuild(database_url, settings).differences == []
+
+
+def test_overlapping_node_windows_rebuild_with_their_watermarks(
+    client: TestClient, settings: Settings, database_url: str
+) -> None:
+    """Shuttles at the same nodes at once, windows overlapping, late, straddling, in one batch
+    and across batches and vehicles: the replay counts them as ingest did, watermarks too."""
+    nodes, _links = _ids(client)
+    fleet = [register(client, f"o{i}") for i in range(3)]
+    rng = random.Random(11)
+    seqs = {vid: itertools.count(1) for vid, _ in fleet}
+    t = 0.0
+    for _ in range(60):
+        t += rng.choice((0.0, 1.0, 4.0, 12.5))
+        vid, auth = rng.choice(fleet)
+        watches = [
+            {
+                "node": rng.choice(nodes[:3]),
+                "non_customers": rng.randint(0, 12),
+                "window_s": rng.choice((0.5, 3.0, 10.0, 45.0)),
+                "time": round(max(0.0, t - rng.choice((0.0, 0.0, 2.0, 30.0))), 3),
+            }
+            for _ in range(rng.randint(1, 4))
+        ]
+        body = {"seq": next(seqs[vid]), "event_time": t, "node_observations": watches}
+        if rng.random() < 0.3:
+            body["pickups"] = [{"node": rng.choice(nodes[:4]), "time": t}]
+        assert _post(client, vid, auth, body).status_code == 200
+    expected, marks = log_totals(database_url)
+    stored = stored_totals(database_url)
+    assert stored == expected
+    assert stored_watermarks(database_url) == marks
+    summed = Totals()
+    for _n, body in logged_batches(database_url).values():
+        summed.add(body)
+    assert all(stored.non_customers[n] < summed.non_customers[n] for n in nodes[:3])
+    assert _rebuild(database_url, settings).differences == []
+
+    # A watermark that differs from the log is a difference too, and is repaired.
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        conn.execute(
+            update(NodeStat)
+            .where(NodeStat.node_index == 1)
+            .values(observed_until_us=NodeStat.observed_until_us - 1)
+        )
+    report = _rebuild(database_url, settings)
+    assert len(report.differences) == 1 and f"node {nodes[1]}: stored" in report.differences[0]
+    assert _rebuild(database_url, settings, fix=True).differences == report.differences
+    assert stored_watermarks(database_url) == marks
+    assert _rebuild(database_url, settings).differences == []
+    engine.dispose()

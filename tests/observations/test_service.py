@@ -1,12 +1,24 @@
-"""Accepting observation batches: applied whole, counted once, bad input changes nothing."""
+"""Accepting observation batches: applied whole, counted once, bad input changes nothing; the
+pedestrians at a node count once however many shuttles report them."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
+import anyio
 from fastapi.testclient import TestClient
 
-from tests.conftest import register
+from app.db import create_db_engine, create_session_factory, writer_slots
+from app.group_commit import GroupCommit
+from app.main import create_app
+from app.observations.schemas import BatchAck, BatchCreate
+from app.observations.service import ingest
+from app.runtime import NetworkCache, WriteGate
+from app.store.sql import SqlStore
+from tests.conftest import make_settings, register
+from tests.e2e.server import stored_totals
+from tests.observations.reference import stored_watermarks
 
 
 def _ids(client: TestClient) -> tuple[list[str], list[str]]:
@@ -19,8 +31,10 @@ def _batch(seq: int, link: str, node: str, **extra: Any) -> dict[str, Any]:
         "seq": seq,
         "event_time": 10.0 * seq,
         "link_counts": [{"link": link, "pedestrians": 3, "window_s": 12.5, "time": 10.0 * seq}],
+        # The 10 s since the previous batch (windows reaching back before time 0, the nodes'
+        # first watermark, would count only their part after it).
         "node_observations": [
-            {"node": node, "non_customers": 2, "window_s": 30.0, "time": 10.0 * seq}
+            {"node": node, "non_customers": 2, "window_s": 10.0, "time": 10.0 * seq}
         ],
         "status": {"node": node, "state": "free", "time": 10.0 * seq},
     }
@@ -231,3 +245,124 @@ def test_the_ingest_counter_counts_each_committed_observation_once(client: TestC
     bad = _batch(2, "nowhere", nodes[0])
     assert client.post(url, json=bad, headers=auth).status_code == 422
     assert counted() == 3
+
+
+def _nodes_seen(client: TestClient, node: str) -> int:
+    return int(_node_post(client, node)["non_customers"])
+
+
+def _watch(node: str, n: int, window_s: float, time: float) -> dict[str, Any]:
+    return {"node": node, "non_customers": n, "window_s": window_s, "time": time}
+
+
+def test_co_located_shuttles_count_a_node_s_pedestrians_once(client: TestClient) -> None:
+    nodes, _links = _ids(client)
+    node = nodes[3]
+    fleet = [register(client, f"at-{i}") for i in range(3)]
+
+    def report(i: int, seq: int, *watches: dict[str, Any]) -> None:
+        vid, auth = fleet[i]
+        t = max(w["time"] for w in watches)
+        body = {"seq": seq, "event_time": t, "node_observations": list(watches)}
+        r = client.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth)
+        assert r.status_code == 200, r.text
+
+    # Two shuttles wait at the node for the same 30 s and see the same 4 pedestrians.
+    report(0, 1, _watch(node, 4, 30.0, 100.0))
+    report(1, 1, _watch(node, 4, 30.0, 100.0))
+    assert _nodes_seen(client, node) == 4
+    # A third arrives 10 s later: the 20 s it shares are counted already, its last 10 s are
+    # new (6 seen in 30 s: 2 of them counted).
+    report(2, 1, _watch(node, 6, 30.0, 110.0))
+    assert _nodes_seen(client, node) == 6
+    # A late window ending before the watermark counts nothing; one after it counts whole.
+    report(0, 2, _watch(node, 9, 5.0, 105.0))
+    assert _nodes_seen(client, node) == 6
+    report(1, 2, _watch(node, 3, 10.0, 120.0))
+    assert _nodes_seen(client, node) == 9
+    # Inside one batch by time, whatever the order listed: (120, 130] new, then (125, 135]
+    # with its last 5 s new (4 of 8: 4).
+    report(2, 2, _watch(node, 8, 10.0, 135.0), _watch(node, 1, 10.0, 130.0))
+    assert _nodes_seen(client, node) == 14
+    # Other nodes and pickups are not affected.
+    assert _nodes_seen(client, nodes[4]) == 0
+    vid, auth = fleet[0]
+    pickup = {
+        "seq": 3,
+        "event_time": 140.0,
+        "pickups": [{"node": node, "time": 140.0}],
+        "node_observations": [_watch(node, 0, 5.0, 140.0)],
+    }
+    assert client.post(f"/v1/vehicles/{vid}/observations", json=pickup, headers=auth).is_success
+    assert (_node_post(client, node)["customers"], _nodes_seen(client, node)) == (1, 14)
+
+
+def test_a_window_before_time_zero_counts_its_part_after_it(client: TestClient) -> None:
+    nodes, _links = _ids(client)
+    vid, auth = register(client)
+    body = {"seq": 1, "event_time": 10.0, "node_observations": [_watch(nodes[0], 6, 30.0, 10.0)]}
+    assert client.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth).is_success
+    assert _nodes_seen(client, nodes[0]) == 2  # (-20, 10]: the last third is after 0
+
+
+def test_in_a_group_commit_a_later_batch_sees_the_earlier_one_s_watermark(
+    sqlite_url: str,
+) -> None:
+    """Batches that share one SQLite transaction (each in its savepoint) count in queue order."""
+    settings = make_settings(sqlite_url)
+    with TestClient(create_app(settings, migrate_on_start=False)) as client:
+        nodes, _links = _ids(client)
+        fleet = [register(client, f"g{i}")[0] for i in range(4)]
+        runtime = client.app.state.runtime  # type: ignore[attr-defined]
+    engine = create_db_engine(sqlite_url)
+    gc = GroupCommit(
+        WriteGate(writer_slots(engine), timeout=5.0),
+        create_session_factory(engine),
+        NetworkCache(settings.route_links),
+        max_group=8,
+    )
+    stores: list[int] = []
+
+    def job(vid: str, watch: dict[str, Any], *, fail: bool = False) -> Callable[[SqlStore], Any]:
+        batch = BatchCreate.model_validate(
+            {"seq": 1, "event_time": watch["time"], "node_observations": [watch]}
+        )
+
+        def run(store: SqlStore) -> BatchAck:
+            stores.append(id(store))
+            ack = ingest(store, runtime, vid, batch)
+            if fail:
+                raise RuntimeError("undone")
+            return ack
+
+        return run
+
+    jobs = [
+        job(fleet[0], _watch(nodes[2], 4, 30.0, 100.0)),
+        job(fleet[1], _watch(nodes[2], 4, 30.0, 100.0)),
+        # Undone with its savepoint: its watermark (130 s) must not stay behind.
+        job(fleet[2], _watch(nodes[2], 7, 30.0, 130.0), fail=True),
+        job(fleet[3], _watch(nodes[2], 6, 30.0, 110.0)),
+    ]
+
+    async def together() -> list[bool]:
+        done = [False] * len(jobs)
+
+        async def one(i: int) -> None:
+            try:
+                await gc.run(jobs[i])
+                done[i] = True
+            except RuntimeError:
+                pass
+
+        async with anyio.create_task_group() as tg, gc.gate.turn():
+            for i in range(len(jobs)):
+                tg.start_soon(one, i)
+            await anyio.wait_all_tasks_blocked()
+        return done
+
+    assert anyio.run(together) == [True, True, False, True]
+    assert len(set(stores)) == 1, "the batches did not share a transaction"
+    engine.dispose()
+    assert stored_totals(sqlite_url).non_customers[nodes[2]] == 4 + 0 + 2
+    assert stored_watermarks(sqlite_url) == {nodes[2]: 110_000_000}

@@ -66,7 +66,15 @@ def _script(net: Network, seed: int) -> list[tuple[str, dict[str, Any]]]:
                     "non_customers": rng.randrange(3),
                     "window_s": 3.0,
                     "time": t,
-                }
+                },
+                # And a hot node everyone watches: windows overlapping across vehicles and
+                # batches, some late, some straddling the watermark.
+                {
+                    "node": net.node_ids[0],
+                    "non_customers": rng.randrange(9),
+                    "window_s": rng.choice((2.5, 10.0, 40.0)),
+                    "time": t - rng.choice((0.0, 0.0, 5.0, 20.0)) if t >= 20.0 else t,
+                },
             ]
             if serving[v] and rng.random() < 0.4:
                 serving[v] = False
@@ -101,6 +109,9 @@ def _run(ctx: Any, script: list[tuple[str, dict[str, Any]]]) -> list[Any]:
             with ctx.stores.read() as store:
                 seen.append([n.model_dump() for n in dispatcher.node_posteriors(store)])
                 seen.append([n.model_dump() for n in dispatcher.link_posteriors(store)])
+    with ctx.stores.write() as store:
+        network_id, net = store.current_network()
+        seen.append(store.node_watermarks(network_id, range(net.n_nodes)))
     return seen
 
 
@@ -117,6 +128,16 @@ def test_memory_store_answers_as_the_sql_store(database_url: str, planner: str) 
     assert len(sql) == len(memory)
     for i, (a, b) in enumerate(zip(sql, memory, strict=True)):
         assert a == b, f"step {i} differs"
+    hot = [
+        o
+        for _v, body in script
+        for o in body.get("node_observations", [])
+        if o["node"] == net.node_ids[0]
+    ]
+    # The hot node's watermark is the latest end of its windows; it counted fewer pedestrians
+    # than were reported (the last node posteriors are three answers back).
+    assert memory[-1][0] == round(max(o["time"] for o in hot) * 1e6)
+    assert 0 < memory[-3][0]["non_customers"] < sum(o["non_customers"] for o in hot)
 
 
 def _tables(stores: MemoryStores) -> Any:
@@ -146,6 +167,9 @@ def test_a_failed_write_changes_nothing() -> None:
         "event_time": 500.0,
         "link_counts": [
             {"link": net.link_ids[0], "pedestrians": 3, "window_s": 5.0, "time": 500.0}
+        ],
+        "node_observations": [
+            {"node": net.node_ids[2], "non_customers": 4, "window_s": 30.0, "time": 500.0}
         ],
         "pickups": [{"node": net.node_ids[0], "time": 500.0}],
         "status": {"node": net.node_ids[1], "state": "serving", "time": 500.0},

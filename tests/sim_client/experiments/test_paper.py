@@ -267,8 +267,8 @@ def test_outputs_are_written(tmp_path: Path) -> None:
     rel = res["comparisons"]["chance_constrained_vs_sensing"]["served_fraction"]["relative"]
     assert f"{100 * rel:+.1f}%" in report
     assert "![cc_eta](cc_eta.png)" in report
-    assert "None: every ranking checked above matches the paper." in report
-    assert "DIFFERS" not in report
+    assert "None resolved: no ranking checked above is reversed beyond 2 SE." in report
+    assert "DIFFERS" not in report and "Not resolved" not in report
 
 
 def test_report_says_plainly_when_the_ranking_differs(tmp_path: Path) -> None:

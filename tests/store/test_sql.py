@@ -1,0 +1,87 @@
+"""The SQL store's node watermarks: read however the nodes are spread, moved only forward, and
+on PostgreSQL the turn of batches with node windows held to the end of the transaction."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, text
+
+from app.main import create_app
+from app.observations.delta import Delta, count_node_windows
+from app.store.sql import NODE_WINDOWS_LOCK
+from tests.conftest import ADMIN, make_settings
+
+N = 120
+
+
+def _ring() -> dict[str, Any]:
+    return {
+        "name": "ring",
+        "nodes": [{"id": f"r{i}", "x": 50.0 * i, "y": 0.0} for i in range(N)],
+        "links": [
+            {"origin": f"r{i}", "destination": f"r{(i + 1) % N}", "length": 60.0, "kind": "street"}
+            for i in range(N)
+        ],
+    }
+
+
+def _window_delta(*windows: tuple[int, int, int, int]) -> Delta:
+    return Delta(node_windows=list(windows))
+
+
+def test_watermarks_are_read_for_any_nodes_and_only_move_forward(database_url: str) -> None:
+    with TestClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
+        r = client.put("/v1/network", json=_ring(), headers={"Authorization": f"Bearer {ADMIN}"})
+        assert r.status_code == 200, r.text
+        stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
+        with stores.write() as store:
+            nid, net = store.current_network()
+            assert net.n_nodes == N
+            assert store.node_watermarks(nid, []) == {}
+            assert store.node_watermarks(nid, [0, N - 1]) == {0: 0, N - 1: 0}
+            # Counted windows must come with their watermarks.
+            with pytest.raises(ValueError, match="not counted"):
+                store.add_stats(nid, _window_delta((3, 0, 10, 1)))
+            d = _window_delta((3, 0, 40, 4), (110, 0, 25, 2), (3, 20, 30, 9))
+            d.node_customers.update({3: 1, 50: 2})  # a pickup-only node keeps its watermark
+            count_node_windows(d, store.node_watermarks(nid, [3, 50, 110]))
+            store.add_stats(nid, d)
+        with stores.write() as store:
+            # Nodes few and far apart, close together, every node: the same answers.
+            assert store.node_watermarks(nid, [3, 110]) == {3: 40, 110: 25}
+            assert store.node_watermarks(nid, [2, 3, 4]) == {2: 0, 3: 40, 4: 0}
+            every = store.node_watermarks(nid, range(N))
+            assert {i: m for i, m in every.items() if m} == {3: 40, 110: 25}
+            stats = store.stats(nid, net)
+            assert (stats.non_customers[3], stats.customers[3], stats.customers[50]) == (4, 1, 2)
+            # A delta whose watermark is behind the stored one never moves it back.
+            behind = _window_delta((3, 0, 10, 1))
+            count_node_windows(behind, {3: 0})
+            store.add_stats(nid, behind)
+            assert store.node_watermarks(nid, [3]) == {3: 40}
+
+
+def test_postgres_batches_with_node_windows_take_turns(database_url: str) -> None:
+    if not database_url.startswith("postgresql"):
+        pytest.skip("an advisory lock on PostgreSQL only (SQLite's writers are serial)")
+    other = create_engine(database_url, isolation_level="AUTOCOMMIT")
+    with TestClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
+        stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
+
+        def free() -> bool:
+            with other.connect() as conn:
+                taken = conn.execute(
+                    text("SELECT pg_try_advisory_xact_lock(:k)"), {"k": NODE_WINDOWS_LOCK}
+                ).scalar_one()
+            return bool(taken)
+
+        with stores.write() as store:
+            assert free()
+            store.lock_node_windows()
+            assert not free()  # held by this transaction
+            store.lock_node_windows()  # taking it again in the same transaction is fine
+        assert free()  # released with the transaction
+    other.dispose()
