@@ -50,8 +50,10 @@ def _ms(stat: Mapping[str, Any]) -> str:
 
 
 def _verdict(claim: _Claim) -> str:
-    if claim.holds is True and not claim.resolved:
-        return "same direction, not resolved"
+    """Agrees or differs only when the paired difference is beyond 2 SE; else not resolved."""
+    if claim.holds is not None and not claim.resolved:
+        side = "same direction" if claim.holds else "opposite direction"
+        return f"not resolved ({side})"
     return {True: "agrees", False: "**DIFFERS**", None: "not measurable"}[claim.holds]
 
 
@@ -439,17 +441,27 @@ def write_report(
     lines.append("| --- | --- | --- |")
     lines += [f"| {c.text} | {c.detail} | {_verdict(c)} |" for c in claims]
     lines += ["", "## Differences from the paper", ""]
-    differ = [c for c in claims if c.holds is False or not c.resolved]
+    differ = [c for c in claims if c.holds is False and c.resolved]
+    unresolved = [c for c in claims if c.holds is not None and not c.resolved]
     if differ:
         lines.append(
             "This reproduction does NOT rank the planners as the paper does on the following "
-            "points. Nothing was tuned toward the paper's answer; these are the measured results."
+            "points (paired differences beyond 2 SE). Nothing was tuned toward the paper's "
+            "answer; these are the measured results."
         )
         lines.append("")
         lines += [f"- Paper: {c.text}. Here: {c.detail}." for c in differ]
-        lines += _where_vehicles_waited(results)
     else:
-        lines.append("None: every ranking checked above matches the paper.")
+        lines.append("None resolved: no ranking checked above is reversed beyond 2 SE.")
+    if unresolved:
+        lines += [
+            "",
+            "Not resolved at this number of runs (the paired difference is within 2 SE):",
+            "",
+        ]
+        lines += [f"- Paper: {c.text}. Here: {c.detail}." for c in unresolved]
+    if differ or unresolved:
+        lines += _where_vehicles_waited(results)
     lines.append("")
     if notes:
         lines += ["## Investigation", "", notes.strip(), ""]
