@@ -12,11 +12,22 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 from app.engine import Network, Prior, exploring_prior
 
 __all__ = ["DispatchOptions", "add_arguments"]
+
+
+@lru_cache(maxsize=16)
+def _exploring(
+    net: Network, horizon: float, eta: float, weight: float, a: float, b: float
+) -> Prior:
+    """:func:`app.engine.exploring_prior`, memoised: networks are immutable and few."""
+    return exploring_prior(
+        net, horizon=horizon, eta=eta, weight_s=weight, fraction_a=a, fraction_b=b
+    )
 
 
 def _positive(value: float | None, name: str) -> None:
@@ -86,13 +97,13 @@ class DispatchOptions:
                 self.prior_fraction_a,
                 self.prior_fraction_b,
             )
-        return exploring_prior(
+        return _exploring(
             network,
-            horizon=horizon_s,
-            eta=self.eta,
-            weight_s=self.prior_link_beta,
-            fraction_a=self.prior_fraction_a,
-            fraction_b=self.prior_fraction_b,
+            horizon_s,
+            self.eta,
+            self.prior_link_beta,
+            self.prior_fraction_a,
+            self.prior_fraction_b,
         )
 
     def settings(self, network: Network, horizon_s: float) -> dict[str, Any]:

@@ -104,8 +104,9 @@ def run_episode(
     opts = DispatchOptions() if options is None else options
     sc = make_scenario(scenario, seed=scenario_seed, customer_fraction=customer_fraction)
     transport: Transport
+    net = sc.network()
     if url is None:
-        prior = opts.prior(sc.network(), sc.horizon_s)
+        prior = opts.prior(net, sc.horizon_s)
         world = World(
             sc,
             rng=np.random.default_rng(seed),
@@ -119,7 +120,7 @@ def run_episode(
             horizon_s=sc.horizon_s,
             route_links=sc.route_links,
             true_counts=world.true_customer_counts if name == "oracle" else None,
-            settings=opts.settings(sc.network(), sc.horizon_s),
+            settings=opts.settings(net, sc.horizon_s),
         )
     else:
         if not admin_token:
@@ -143,10 +144,10 @@ def run_episode(
             )
         p = plan["prior"]
         served = Prior(p["link_alpha"], p["link_beta"], p["fraction_a"], p["fraction_b"])
-        if problem is None and served != opts.prior(sc.network(), sc.horizon_s):
+        if problem is None and served != opts.prior(net, sc.horizon_s):
             problem = (
                 f"prior: the service at {url} plans with {served}, not "
-                f"{opts.prior(sc.network(), sc.horizon_s)} (set HAILFLEET_PRIOR_* there)"
+                f"{opts.prior(net, sc.horizon_s)} (set HAILFLEET_PRIOR_* there)"
             )
         if problem is not None:
             transport.close()

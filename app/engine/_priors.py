@@ -19,6 +19,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.integrate import quad
+from scipy.optimize import brentq
+from scipy.special import betaln
 
 from app.engine._arrivals import arrival_pmf
 from app.engine._validation import positive_float
@@ -30,6 +33,21 @@ __all__ = ["exploring_prior"]
 # The prior mean is put this far (relatively) below the boundary, so that rounding can never
 # tip a horizon-0 plan onto the other side of a tie.
 _MARGIN = 1e-6
+
+
+def _p_zero(alpha: float, beta: float, a: float, b: float, horizon: float) -> float:
+    """``P(c = 0) = int Beta(p; a, b) (beta / (beta + p horizon))**alpha dp``, by QUADPACK's
+    algebraic-weight rule (the Beta density's endpoint powers are its weight)."""
+    value, _ = quad(
+        lambda p: math.exp(-alpha * math.log1p(p * horizon / beta)),
+        0.0,
+        1.0,
+        weight="alg",
+        wvar=(a - 1.0, b - 1.0),
+        epsabs=1e-14,
+        epsrel=1e-12,
+    )
+    return float(value / math.exp(betaln(a, b)))
 
 
 def exploring_prior(
@@ -112,19 +130,27 @@ def exploring_prior(
         # P(c = v) for v beyond the computed range is at most 1 - F(64) < 1 - P(c = 0).
         return eta > 0.5 or bool(np.all(pmf[1:] < eta))
 
-    # P(c = 0) -> 1 as alpha_0 -> 0, so some small alpha_0 satisfies the constraint.
+    # P(c = 0) -> 1 as alpha_0 -> 0, so some small alpha_0 satisfies the constraint; the
+    # boundary is bracketed by halving, then found by Brent's method on log alpha_0.
     low = alpha_ev
     while not empty_cc(low):
         low /= 2.0
-    high = low * 2.0
-    while empty_cc(high) and high < alpha_ev:
-        low, high = high, high * 2.0
     if low < alpha_ev:
-        while high / low - 1.0 > 1e-9:
-            mid = math.sqrt(low * high)
-            if empty_cc(mid):
-                low = mid
-            else:
-                high = mid
+        high = min(2.0 * low, alpha_ev)
+        if empty_cc(high):
+            low = high
+        else:
+
+            def gap(x: float) -> float:
+                # Continuous where only P(c = 0) >= eta decides (eta > 1/2): Brent converges
+                # in a few steps; otherwise a sign, and Brent bisects.
+                if eta > 0.5:
+                    return _p_zero(degree * math.exp(x), weight, a, b, horizon)
+                return eta + (1.0 if empty_cc(math.exp(x)) else -1.0)
+
+            root = brentq(lambda x: gap(x) - eta, math.log(low), math.log(high), xtol=1e-10)
+            low = math.exp(root)
+            while not empty_cc(low):  # the sign change is at most xtol away
+                low *= 1.0 - 1e-10
     alpha0 = min(alpha_ev, low) * (1.0 - _MARGIN)
     return Prior(link_alpha=alpha0, link_beta=weight, fraction_a=a, fraction_b=b)

@@ -120,6 +120,13 @@ def _diff(p: Mapping[str, Any]) -> str:
     return f"{100 * float(p['relative']):+.0f}% ({d:+.3f} ± {2 * se:.3f}{flag})"
 
 
+def _se(p: Mapping[str, Any]) -> str:
+    if p.get("diff_mean") is None or p.get("diff_se") is None:
+        return "n/a"
+    d, se = float(p["diff_mean"]), float(p["diff_se"])
+    return f"{d:+.2g} ± {2 * se:.2g}" + ("" if abs(d) > 2.0 * se else " (not resolved)")
+
+
 def write_sensitivity(results: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
     """Write ``sensitivity.json`` and ``sensitivity.md`` into `out_dir`.
 
@@ -146,8 +153,9 @@ def write_sensitivity(results: Mapping[str, Any], out_dir: str | Path) -> list[P
         "paired by run (± 2 SE).",
         "",
         "| case | prior (links) | served: sensing / EV / CC / oracle | CC vs sensing | "
-        "CC vs EV | waiting in horizon 0: EV / CC | final MSE: sensing / EV / CC / counter |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "CC vs EV | waiting in horizon 0: EV / CC | final MSE: sensing / EV / CC / counter | "
+        "final MSE, EV - sensing; CC - sensing |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, c in results["cases"].items():
         p, s, m, w = c["prior"], c["served"], c["final_mse"], c["waiting_first_horizon"]
@@ -157,7 +165,9 @@ def write_sensitivity(results: Mapping[str, Any], out_dir: str | Path) -> list[P
             f"/ {_f(s['oracle'])} | {_diff(c['cc_vs_sensing'])} | "
             f"{_diff(c['cc_vs_expected_value'])} | {_f(w['expected_value'])} / "
             f"{_f(w['chance_constrained'])} | {_f(m['sensing'])} / {_f(m['expected_value'])} "
-            f"/ {_f(m['chance_constrained'])} / {_f(m['stationary_counter'])} |"
+            f"/ {_f(m['chance_constrained'])} / {_f(m['stationary_counter'])} | "
+            f"{_se(c['estimation_comparisons']['expected_value_vs_sensing'])}; "
+            f"{_se(c['estimation_comparisons']['chance_constrained_vs_sensing'])} |"
         )
     lines += ["", "Cases:", ""]
     lines += [f"- **{name}**: {c['description']}." for name, c in results["cases"].items()]
