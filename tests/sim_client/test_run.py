@@ -69,3 +69,63 @@ def test_demo_runs_the_service_and_the_fleet(
     assert f"http://127.0.0.1:{port}/dashboard" in out
     assert "customers served" in out
     assert (tmp_path / "demo" / "demo.db").exists()
+
+
+def test_options_reach_the_dispatcher_and_the_stationary_counter() -> None:
+    from sim_client.options import DispatchOptions
+
+    explore = run_episode(planner="ev", until=600.0, seed=2)
+    flat = run_episode(
+        planner="ev", until=600.0, seed=2, options=DispatchOptions(prior_link_alpha=1.0)
+    )
+    # The dispatcher: under the exploring rule nobody waits in horizon 0, under the flat
+    # prior the whole fleet does.
+    assert sum(explore.plans[0].values()) == 0
+    assert sum(flat.plans[0].values()) == 5
+    # The stationary counter starts from the same prior: its first sample differs.
+    assert explore.stationary_mse[0] != flat.stationary_mse[0]
+
+
+def test_the_cli_reads_the_shared_options(monkeypatch: pytest.MonkeyPatch) -> None:
+    from sim_client import run as run_module
+    from sim_client.options import DispatchOptions
+
+    seen: dict[str, object] = {}
+
+    def fake(**kwargs: object) -> object:
+        seen.update(kwargs)
+        return run_episode(planner="sensing", until=60.0)
+
+    monkeypatch.setattr(run_module, "run_episode", fake)
+    argv = ["run", "--planner", "cc", "--eta", "0.7", "--prior-link-alpha", "0.5"]
+    argv += ["--prior-link-beta", "30", "--waiting-link-counts", "--customer-fraction", "1.0"]
+    assert cli.main(argv) == 0
+    assert seen["options"] == DispatchOptions(
+        eta=0.7, prior_link_alpha=0.5, prior_link_beta=30.0, waiting_link_counts=True
+    )
+    assert seen["customer_fraction"] == 1.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"eta": 1.0}, "eta"),
+        ({"prior_link_alpha": 0.0}, "prior_link_alpha"),
+        ({"prior_fraction_b": float("nan")}, "prior_fraction_b"),
+        ({"waiting_link_counts": 1}, "waiting_link_counts"),
+    ],
+)
+def test_bad_options_are_named(kwargs: dict[str, object], name: str) -> None:
+    from sim_client.options import DispatchOptions
+
+    with pytest.raises(ValueError, match=name):
+        DispatchOptions(**kwargs)  # type: ignore[arg-type]
+
+
+def test_the_environment_of_a_service_child_carries_the_options() -> None:
+    from sim_client.options import DispatchOptions
+
+    env = DispatchOptions(eta=0.8).environment()
+    assert env["HAILFLEET_ETA"] == "0.8" and "HAILFLEET_PRIOR_LINK_ALPHA" not in env
+    given = DispatchOptions(prior_link_alpha=2.0).environment()
+    assert given["HAILFLEET_PRIOR_LINK_ALPHA"] == "2.0"
