@@ -318,11 +318,13 @@ function apply(message) {
   state.links = message.links;
   state.plan = message.plan;
 
-  let maxVar = 0;
-  for (const l of message.links) if (l.variance > maxVar) maxVar = l.variance;
+  // A link's shade is the share of its rate belief that is still the prior's: the prior's
+  // weight beta_0 = beta - observed_s over the posterior's beta (dark: never observed; pale:
+  // well observed).  Unlike the variance it falls with every observation, whatever the prior.
   for (const l of message.links) {
     const i = net.linkIndex.get(l.link);
-    const level = maxVar > 0 ? Math.round((l.variance / maxVar) * LEVELS) : 0;
+    const share = l.beta > 0 ? Math.min(1, Math.max(0, 1 - l.observed_s / l.beta)) : 1;
+    const level = Math.round(share * LEVELS);
     if (level !== state.linkLevel[i]) {
       state.linkLevel[i] = level;
       const el = state.linkEls[i];
