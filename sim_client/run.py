@@ -137,17 +137,30 @@ def run_episode(
             )
         elif name == "chance_constrained" and plan["eta"] != opts.eta:
             problem = f"eta: the service at {url} plans with eta {plan['eta']}, not {opts.eta}"
+        elif plan["horizon_end"] - plan["horizon_start"] != sc.horizon_s:
+            problem = (
+                f"horizon: the service at {url} plans horizons of "
+                f"{plan['horizon_end'] - plan['horizon_start']:g} s, the scenario "
+                f"{sc.horizon_s:g} s (set HAILFLEET_HORIZON_S there)"
+            )
         elif plan["horizon_start"] > 0:
             problem = (
                 f"url: the service at {url} is already at event time {plan['horizon_start']:g} "
                 "s; an episode starts at 0, so give it a fresh database"
             )
-        p = plan["prior"]
-        served = Prior(p["link_alpha"], p["link_beta"], p["fraction_a"], p["fraction_b"])
+        p = plan.get("prior")
+        if problem is None and not isinstance(p, dict):
+            problem = f"prior: the service at {url} does not report its prior (an older version)"
+        served = (
+            Prior(p["link_alpha"], p["link_beta"], p["fraction_a"], p["fraction_b"])
+            if isinstance(p, dict)
+            else Prior()
+        )
         if problem is None and served != opts.prior(net, sc.horizon_s):
             problem = (
                 f"prior: the service at {url} plans with {served}, not "
-                f"{opts.prior(net, sc.horizon_s)} (set HAILFLEET_PRIOR_* there)"
+                f"{opts.prior(net, sc.horizon_s)} (set HAILFLEET_PRIOR_* there; unset, the "
+                "prior is derived from HAILFLEET_ETA, which must then match --eta)"
             )
         if problem is not None:
             transport.close()

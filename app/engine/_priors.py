@@ -72,8 +72,9 @@ def exploring_prior(
     * chance-constrained: ``P(c_n = 0) >= eta`` (zero vehicles meet the node's constraint at
       cost 0, the least any plan can cost) and, when ``eta <= 1/2``, also
       ``P(c_n = v) < eta`` for ``v >= 1`` (no vehicle count ties with zero at cost 0);
-      ``P(c_n = 0)`` falls as ``alpha_0`` grows, and the boundary is found by bisection on the
-      exact predictive distribution (:func:`~app.engine.arrival_pmf`).
+      ``P(c_n = 0)`` falls as ``alpha_0`` grows, and the boundary is found by Brent's method
+      on ``P(c_n = 0)`` computed by quadrature of its defining integral (checked against the
+      exact predictive distribution, :func:`~app.engine.arrival_pmf`).
 
     Both conditions hold for any fleet size.  The returned mean is the smaller of the two
     boundaries, a relative ``1e-6`` below it.

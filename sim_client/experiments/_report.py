@@ -143,11 +143,20 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
     served = {k: v["served_fraction"]["mean"] for k, v in cc.items()}
     if all(v is not None for v in served.values()) and len(served) > 1:
         best = max(served, key=lambda k: float(served[k]))
+        paired = comp.get("best_eta", {}).get("vs", {})
+        weakest = min(paired.items(), key=lambda kv: float(kv[1]["diff_mean"]), default=None)
+        resolved = not paired or all("not resolved" not in _noise(p) for p in paired.values())
         claims.append(
             _Claim(
                 "eta 0.9 serves the most customers among the chance-constrained etas",
                 best == "0.9" if "0.9" in served else None,
-                f"best eta: {best}",
+                f"best eta: {best}"
+                + (
+                    f"; against the next best (eta {weakest[0]}), {_noise(weakest[1])}"
+                    if weakest is not None
+                    else ""
+                ),
+                resolved=resolved,
             )
         )
     oracle = ride["oracle"]["served_fraction"]["mean"]
@@ -363,12 +372,19 @@ def _prior_lines(cfg: Mapping[str, Any]) -> list[str]:
         else "given"
     )
     rate = 60.0 * float(prior["link_alpha"]) / float(prior["link_beta"])
+    sweep = (
+        " Every eta of the ride-hailing sweep plans with this one prior, so that its runs differ "
+        "in eta only; a service at another eta derives its own (at eta 0.99 a smaller one: "
+        "under this prior chance-constrained at 0.99 keeps vehicles waiting from horizon 0)."
+        if cfg.get("prior_rule") == "exploring"
+        else ""
+    )
     return [
         f"Prior, the same for every planner and for the stationary counter ({how}): links "
         f"Gamma({_f(prior['link_alpha'], 4)}, {_f(prior['link_beta'], 4)} s), a mean of "
         f"{_f(rate, 3)} pedestrians/min; node fractions "
         f"Beta({_f(prior['fraction_a'])}, {_f(prior['fraction_b'])}). Customer fraction of "
-        f"the customer routes: {_f(cfg.get('customer_fraction', 0.5))}.",
+        f"the customer routes: {_f(cfg.get('customer_fraction', 0.5))}.{sweep}",
         "",
     ]
 

@@ -106,7 +106,8 @@ class EpisodeSpec:
         report the link counts of their node's outgoing links.
     prior : tuple of float
         ``(link_alpha, link_beta, fraction_a, fraction_b)``: the prior of the dispatcher and
-        of the world's stationary counter alike.
+        of the world's stationary counter alike (:func:`episode_specs` sets the experiment's;
+        the default is the flat prior).
     customer_fraction : float
         Customer fraction of the scenario's three customer routes.
     """
@@ -389,9 +390,11 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         transport.close()
     origins = {r.origin for r in scenario.routes if r.customer_fraction > 0.0}
     # At the hour's end: customer origins none of whose outgoing links was driven (their node
-    # posterior is still the prior's, rate beta exactly the link prior's), and those never
+    # posterior is still the prior's: rate beta the link prior's, to rounding), and those never
     # observed at the node (no pickup, no non-customer counted).
-    undriven = sum(posteriors[n]["beta"] == prior.link_beta for n in origins)
+    undriven = sum(
+        math.isclose(posteriors[n]["beta"], prior.link_beta, rel_tol=1e-9) for n in origins
+    )
     unwatched = sum(
         posteriors[n]["customers"] + posteriors[n]["non_customers"] == 0 for n in origins
     )
@@ -527,6 +530,23 @@ def _aggregate(
                 for m in ("served_fraction", "max_cost")
             }
         oracle = metric("oracle", None, "served_fraction")
+        # The best eta (by mean) against every other, paired: is it best beyond 2 SE?
+        means = {
+            e: float(np.nanmean(metric("chance_constrained", e, "served_fraction")))
+            for e in config.etas
+        }
+        best = max(config.etas, key=lambda e: means[e])
+        comparisons["best_eta"] = {
+            "eta": best,
+            "vs": {
+                _eta_key(e): _paired(
+                    metric("chance_constrained", best, "served_fraction"),
+                    metric("chance_constrained", e, "served_fraction"),
+                )
+                for e in config.etas
+                if e != best
+            },
+        }
         comparisons["oracle_vs"] = {
             "sensing": _paired(oracle, metric("sensing", None, "served_fraction")),
             "expected_value": _paired(oracle, metric("expected_value", None, "served_fraction")),

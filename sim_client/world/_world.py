@@ -235,9 +235,11 @@ class World:
         (arrivals and customer draws) and one for the vehicles' start nodes; everything is
         sampled here, so the pedestrians do not depend on the dispatcher.
     prior : app.engine.Prior, optional
-        Priors of the stationary counter (service defaults: links ``Gamma(1, 60 s)``, fractions
-        ``Beta(1, 1)``).  A node's pedestrian-rate prior is the moment-matched sum of its
-        outgoing links' priors, as the service computes it
+        Priors of the stationary counter (default: the flat ``Prior()``, links
+        ``Gamma(1, 60 s)``, fractions ``Beta(1, 1)``; to compare with a dispatcher pass the
+        prior it plans with, e.g. :meth:`sim_client.options.DispatchOptions.prior`).  A
+        node's pedestrian-rate prior is the moment-matched sum of its outgoing links' priors,
+        as the service computes it
         (:func:`app.engine.node_rates`); the counter then adds every true arrival at the node
         (customers and non-customers) to it over the elapsed time, and the true customers and
         non-customers to the node's Beta.
@@ -714,7 +716,13 @@ class World:
         pickups: list[Json] = []
         if not v.serving:
             # Free here: hailable by every customer still waiting, who arrived in the last wait_s.
-            observations = self._node_observation(node, t - self.scenario.wait_s)
+            # A free vehicle waiting here has watched since its last report: the passer's
+            # window reaches back to it, so no time between the two goes unreported.
+            start = t - self.scenario.wait_s
+            for u in self._vehicles:
+                if u.phase == _WAITING and u.node == node and not u.serving:
+                    start = min(start, u.obs_start)
+            observations = self._node_observation(node, start)
             pickups = self._pick_up(v)
             if not pickups and not v.path and v.wait_node is None:
                 v.needs_order = True

@@ -481,7 +481,10 @@ function drawFleet(fleet) {
     li.innerHTML = '<span class="chip"></span><span class="name"></span><span class="muted"></span>';
     li.children[0].style.background = colour;
     li.children[1].textContent = v.name;
-    const stale = state.plan && v.horizon !== null && v.horizon < state.plan.horizon;
+    // An explorer keeps its route across horizons (it gets a new one when it has driven it):
+    // only a wait order from an earlier horizon is out of date.
+    const stale = state.plan && v.horizon !== null && v.horizon < state.plan.horizon
+      && v.kind !== "route";
     li.children[2].textContent = stale ? `${what} (order of horizon ${v.horizon})` : what;
     li.title = v.id;
     items.push(li);

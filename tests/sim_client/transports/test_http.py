@@ -11,6 +11,7 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -312,3 +313,16 @@ def test_retries_give_up_with_a_clear_error() -> None:
         pytest.raises(ServiceError, match="gave up after 3 attempts"),
     ):
         t.plan()
+
+
+def test_a_run_refuses_a_service_with_another_prior_or_horizon(tmp_path: Path) -> None:
+    from sim_client.options import DispatchOptions
+    from sim_client.run import run_episode
+
+    with Server(f"sqlite:///{tmp_path / 'prior.db'}", admin_token=ADMIN) as srv:
+        flat = DispatchOptions(prior_link_alpha=1.0)
+        with pytest.raises(ValueError, match=r"prior: the service .* HAILFLEET_PRIOR_"):
+            run_episode(url=srv.url, admin_token=ADMIN, options=flat, load=False)
+        # The service's default is the rule's prior: the same options run.
+        result = run_episode(url=srv.url, admin_token=ADMIN, load=False, until=30.0)
+        assert result.customers == result.served + result.walked

@@ -133,7 +133,7 @@ def test_a_free_arrival_observes_the_customers_wait_clipped_to_the_watermark() -
     world, batches = _scripted(6, waits={0: ORIGINS[0], 1: ORIGINS[1]})
     net = world.network
     watermark: dict[str, float] = defaultdict(float)
-    full = clipped = 0
+    full = clipped = reached_back = 0
     state: dict[str, str] = {}
     for vid, b in batches:
         t = b["event_time"]
@@ -143,19 +143,24 @@ def test_a_free_arrival_observes_the_customers_wait_clipped_to_the_watermark() -
             if start < t:
                 (ob,) = b["node_observations"]
                 assert ob["node"] == node
-                assert ob["window_s"] == pytest.approx(t - start)
+                got = t - ob["window_s"]
+                # Where a free vehicle waits at the node, the window reaches back to the end of
+                # the node's last reported one (the waiter's open window), not just wait_s.
+                back = got < t - WAIT_S - 1e-9
+                assert got == pytest.approx(watermark[node] if back else start)
                 assert ob["non_customers"] == world._field.node_count(
-                    net.node_index(node), start, t
+                    net.node_index(node), got, t
                 )
-                full += start == t - WAIT_S
-                clipped += start > t - WAIT_S
+                full += not back and start == t - WAIT_S
+                clipped += not back and start > t - WAIT_S
+                reached_back += back
             else:
                 assert not b["node_observations"]
         for ob in b["node_observations"]:
             watermark[ob["node"]] = ob["time"]
         if "status" in b:
             state[vid] = b["status"]["state"]
-    assert full > 100 and clipped > 5
+    assert full > 100 and clipped > 5 and reached_back >= 1
 
 
 @pytest.mark.parametrize("transport", ["scripted", "in_process"])
