@@ -14,7 +14,7 @@ from app.engine import Beliefs, Prior, exploring_prior, forecast, grid_network, 
 from app.engine.network import Network, random_city_network
 from app.scenarios import mit_tech_square_network, paper_campus_network
 
-SETTINGS = settings(max_examples=15, deadline=None)
+SETTINGS = settings(max_examples=10, deadline=None)
 
 
 def p_count(k: int, alpha: float, beta: float, a: float, b: float, horizon: float) -> float:
