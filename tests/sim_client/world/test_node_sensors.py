@@ -148,9 +148,7 @@ def test_a_free_arrival_observes_the_customers_wait_clipped_to_the_watermark() -
                 # the node's last reported one (the waiter's open window), not just wait_s.
                 back = got < t - WAIT_S - 1e-9
                 assert got == pytest.approx(watermark[node] if back else start)
-                assert ob["non_customers"] == world._field.node_count(
-                    net.node_index(node), got, t
-                )
+                assert ob["non_customers"] == world._field.node_count(net.node_index(node), got, t)
                 full += not back and start == t - WAIT_S
                 clipped += not back and start > t - WAIT_S
                 reached_back += back
