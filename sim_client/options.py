@@ -12,22 +12,11 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
-from app.engine import Network, Prior, exploring_prior
+from app.engine import Network, Prior
 
 __all__ = ["DispatchOptions", "add_arguments"]
-
-
-@lru_cache(maxsize=16)
-def _exploring(
-    net: Network, horizon: float, eta: float, weight: float, a: float, b: float
-) -> Prior:
-    """:func:`app.engine.exploring_prior`, memoised: networks are immutable and few."""
-    return exploring_prior(
-        net, horizon=horizon, eta=eta, weight_s=weight, fraction_a=a, fraction_b=b
-    )
 
 
 def _positive(value: float | None, name: str) -> None:
@@ -97,7 +86,9 @@ class DispatchOptions:
                 self.prior_fraction_a,
                 self.prior_fraction_b,
             )
-        return _exploring(
+        from app.dispatching.service import derived_prior  # the service's memo, not a copy
+
+        return derived_prior(
             network,
             horizon_s,
             self.eta,

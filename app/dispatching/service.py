@@ -44,16 +44,18 @@ from app.errors import Invalid, NotFound
 from app.settings import Settings
 from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
 
-__all__ = ["Dispatcher", "beliefs_of", "fit_plan", "prior_of", "replan_due"]
+__all__ = ["Dispatcher", "beliefs_of", "derived_prior", "fit_plan", "prior_of", "replan_due"]
 
 # A claim older than this (wall-clock seconds) is taken to be a dead worker's.
 _TAKEOVER_S = 10.0
 
 
 @lru_cache(maxsize=16)
-def _exploring(
+def derived_prior(
     net: Network, horizon: float, eta: float, weight: float, a: float, b: float
 ) -> Prior:
+    """:func:`app.engine.exploring_prior` of `net`, memoised (networks are immutable and few):
+    the prior the service plans with when ``HAILFLEET_PRIOR_LINK_ALPHA`` is unset."""
     return exploring_prior(
         net, horizon=horizon, eta=eta, weight_s=weight, fraction_a=a, fraction_b=b
     )
@@ -66,7 +68,7 @@ def prior_of(settings: Settings, net: Network) -> Prior:
     s = settings
     if s.prior_link_alpha is not None:
         return Prior(s.prior_link_alpha, s.prior_link_beta, s.prior_fraction_a, s.prior_fraction_b)
-    return _exploring(
+    return derived_prior(
         net, s.horizon_s, s.eta, s.prior_link_beta, s.prior_fraction_a, s.prior_fraction_b
     )
 
