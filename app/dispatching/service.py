@@ -103,23 +103,22 @@ def replan_due(planned: int, placed: int) -> bool:
 
 
 def fit_plan(
-    plan: npt.ArrayLike, held: npt.ArrayLike, n_free: int, expected: npt.ArrayLike
+    plan: npt.ArrayLike, held: npt.ArrayLike, expected: npt.ArrayLike
 ) -> npt.NDArray[np.int64]:
-    """The horizon's plan cut down to the `n_free` free vehicles, keeping the slots they hold.
+    """The horizon's plan cut down to the free vehicles, keeping the slots they hold.
 
     A plan can want more waiting vehicles than are free (waiting vehicles left to serve).  The
     slots given up are open ones (no free vehicle holds them: the vacated ones), those with the
     fewest `expected` customers first (then the highest node index), so that no vehicle
-    waiting at its slot is moved to fill another.  Held slots go only if still too many.
+    waiting at its slot is moved to fill another.  Every free vehicle holds at most one slot,
+    so the open ones always suffice.
 
     Parameters
     ----------
     plan : array_like of int, shape (N,)
         Vehicles the plan wants waiting at each node.
-    held : array_like of int
-        The node of the slot each free vehicle holds, or -1.
-    n_free : int
-        Free vehicles.
+    held : array_like of int, shape (V,)
+        For each free vehicle, the node of the slot it holds, or -1.
     expected : array_like, shape (N,)
         Expected customers (any positive scale) ranking the open slots.
 
@@ -127,28 +126,20 @@ def fit_plan(
     --------
     Vehicles wait at nodes 0 and 2; the one at node 0 leaves to serve:
 
-    >>> fit_plan([1, 0, 1], [2], 1, [5.0, 0.0, 1.0]).tolist()
+    >>> fit_plan([1, 0, 1], [2], [5.0, 0.0, 1.0]).tolist()
     [0, 0, 1]
     """
     want = np.array(plan, dtype=np.int64)
     h = np.asarray(held, dtype=np.int64)
     taken = np.minimum(np.bincount(h[h >= 0], minlength=want.size), want)
-    excess = int(want.sum()) - n_free
-    if excess <= 0:
-        return want
+    excess = int(want.sum()) - h.size
     rank = np.asarray(expected, dtype=np.float64)
     for n in np.lexsort((-np.arange(want.size), rank)):
+        if excess <= 0:
+            break
         give = min(excess, int(want[n] - taken[n]))
         want[n] -= give
         excess -= give
-        if excess == 0:
-            return want
-    for n in np.lexsort((-np.arange(want.size), rank)):
-        give = min(excess, int(want[n]))
-        want[n] -= give
-        excess -= give
-        if excess == 0:
-            break
     return want
 
 
@@ -265,7 +256,7 @@ class Dispatcher:
                 compute_ms=elapsed,
                 n_vehicles=n_placed,
             )
-            store.state(for_update=True)
+            store.state(for_update=True)  # the assigner's lock, as refresh() takes it
             self._assign(store, net, beliefs, plan.vehicles, horizon)
 
     # -- assignments ---------------------------------------------------------------------
@@ -293,9 +284,10 @@ class Dispatcher:
             ],
             dtype=np.intp,
         )
-        alpha, beta = beliefs.node_rates(net.link_origin)
-        expected = beliefs.node_a / (beliefs.node_a + beliefs.node_b) * alpha / beta
-        plan = fit_plan(plan, slots[free], int(free.sum()), expected)
+        if int(np.sum(plan)) > int(free.sum()):
+            alpha, beta = beliefs.node_rates(net.link_origin)
+            expected = beliefs.node_a / (beliefs.node_a + beliefs.node_b) * alpha / beta
+            plan = fit_plan(plan, slots[free], expected)
         nodes = np.array([v.node_index for v in placed], dtype=np.intp)
         # Explorers still driving their route keep it, across horizons too: the paper's
         # greedy online approach gives a vehicle a new route when it has completed the one it

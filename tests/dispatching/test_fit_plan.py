@@ -24,7 +24,8 @@ def test_open_slots_go_first_and_the_least_expected_of_them(
     case: tuple[list[int], list[int], int, list[float]],
 ) -> None:
     plan, held, n_free, expected = case
-    out = fit_plan(plan, held, n_free, expected)
+    # Free vehicles beyond those listed hold no slot.
+    out = fit_plan(plan, held + [-1] * (n_free - len(held)), expected)
     want = np.array(plan)
     assert out.sum() == min(want.sum(), n_free)
     assert np.all((out >= 0) & (out <= want))
