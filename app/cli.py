@@ -14,9 +14,11 @@ from app.engine import (
     PLANNERS,
     Beliefs,
     Network,
+    Prior,
     arrival_cdf,
     arrival_pmf,
     plan_step,
+    planning_prior,
     random_city_network,
 )
 
@@ -77,14 +79,23 @@ def _demo(args: argparse.Namespace) -> int:
     # A hidden truth: a few busy links, and customer fractions high at a few nodes.
     true_rate = rng.gamma(0.5, 1.0 / 60.0, net.n_links)  # pedestrians per second
     true_fraction = np.where(rng.random(net.n_nodes) < 0.15, 0.3, 0.01)
-    beliefs = Beliefs.initial(net.n_links, net.n_nodes)
     # Twenty minutes of link counts from vehicles driving random links, and node observations.
     driven = rng.integers(0, net.n_links, 400)
     window = net.link_time[driven]
-    beliefs = beliefs.observe_links(driven, rng.poisson(true_rate[driven] * window), window)
+    counts = rng.poisson(true_rate[driven] * window)
     watched = rng.integers(0, net.n_nodes, 60)
     seen = rng.poisson(60.0 * true_rate[watched])
     customers = rng.binomial(seen, true_fraction[watched])
+    prior = planning_prior(
+        args.planner,
+        Prior(),
+        pedestrians=np.bincount(driven, counts, net.n_links),
+        window_s=np.bincount(driven, window, net.n_links),
+        customers=np.bincount(watched, customers, net.n_nodes),
+        non_customers=np.bincount(watched, seen - customers, net.n_nodes),
+    )
+    beliefs = Beliefs.initial(net.n_links, net.n_nodes, prior)
+    beliefs = beliefs.observe_links(driven, counts, window)
     beliefs = beliefs.observe_nodes(watched, customers, seen - customers)
     vehicle_node = rng.integers(0, net.n_nodes, args.vehicles)
     free = np.ones(args.vehicles, dtype=bool)
@@ -97,6 +108,7 @@ def _demo(args: argparse.Namespace) -> int:
         planner=args.planner,
         eta=args.eta,
         horizon=args.horizon,
+        rng=rng,
     )
     print(
         f"network: {net.n_nodes} nodes, {net.n_links} links; fleet: {args.vehicles} vehicles; "
@@ -228,7 +240,9 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=7)
     demo.add_argument("--nodes", type=int, default=33)
     demo.add_argument("--vehicles", type=int, default=5)
-    demo.add_argument("--planner", choices=PLANNERS[:3], default="chance_constrained")
+    demo.add_argument(
+        "--planner", choices=[p for p in PLANNERS if p != "oracle"], default="chance_constrained"
+    )
     demo.add_argument("--eta", type=float, default=0.9)
     demo.add_argument("--horizon", type=float, default=300.0, help="seconds")
     demo.set_defaults(func=_demo)

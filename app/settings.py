@@ -10,7 +10,15 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings"]
 
-PlannerName = Literal["chance_constrained", "expected_value", "sensing"]
+PlannerName = Literal[
+    "chance_constrained",
+    "expected_value",
+    "sensing",
+    "served",
+    "pooled_expected_value",
+    "pooled_served",
+    "thompson",
+]
 
 
 class Settings(BaseSettings):
@@ -23,6 +31,18 @@ class Settings(BaseSettings):
     open_reads: bool = True
     planner: PlannerName = "chance_constrained"
     eta: float = Field(0.9, gt=0.0, lt=1.0)
+    customer_wait_s: float = Field(
+        30.0,
+        ge=0.0,
+        description="the paper's t_wait: how long a customer waits at a node for a vehicle; "
+        "the served-hails planners value exploring vehicles by it",
+    )
+    planner_seed: int = Field(
+        0,
+        ge=0,
+        description="seed of the thompson planner's draws, mixed with the network and horizon, "
+        "so that every replica and every replay draws the same plan",
+    )
     horizon_s: float = Field(300.0, gt=0.0)
     max_batch_items: int = Field(1000, ge=1)
     max_body_bytes: int = Field(2_000_000, ge=1024)

@@ -9,17 +9,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 from scipy import stats
 
 from app.engine import (
     Beliefs,
+    Prior,
     allocate,
     arrival_pmf,
     chance_cost_matrix,
-    forecast,
+    hail_model,
     plan_step,
+    planning_prior,
     random_city_network,
 )
 
@@ -99,33 +102,55 @@ def bench_allocate(rng: np.random.Generator, ref: float) -> None:
 
 
 def bench_step(rng: np.random.Generator, ref: float) -> None:
+    planners = ("chance_constrained", "expected_value", "served", "pooled_served", "thompson")
     for n_nodes, n_vehicles in ((33, 5), (2000, 200)):
         net = random_city_network(n_nodes, rng=rng)
-        beliefs = Beliefs.initial(net.n_links, net.n_nodes)
         true_rate = rng.gamma(0.5, 1 / 60, net.n_links)
         driven = rng.integers(0, net.n_links, 20 * net.n_links)
         window = net.link_time[driven]
-        beliefs = beliefs.observe_links(driven, rng.poisson(true_rate[driven] * window), window)
+        counts = rng.poisson(true_rate[driven] * window)
         watched = rng.integers(0, net.n_nodes, 4 * net.n_nodes)
         seen = rng.poisson(60 * true_rate[watched])
         picked = rng.binomial(seen, 0.05)
-        beliefs = beliefs.observe_nodes(watched, picked, seen - picked)
+        stats = {
+            "pedestrians": np.bincount(driven, counts, net.n_links),
+            "window_s": np.bincount(driven, window, net.n_links),
+            "customers": np.bincount(watched, picked, net.n_nodes),
+            "non_customers": np.bincount(watched, seen - picked, net.n_nodes),
+        }
         nodes = rng.integers(0, net.n_nodes, n_vehicles)
         free = np.ones(n_vehicles, dtype=bool)
         slots = np.full(n_vehicles, -1)
-        t_fc = best_of(lambda net=net, beliefs=beliefs: forecast(net, beliefs, horizon=300.0), 3)
-        t = best_of(
-            lambda net=net, beliefs=beliefs, nodes=nodes, free=free, slots=slots: plan_step(
-                net, beliefs, nodes, free, slots, planner="chance_constrained", eta=0.9
-            ),
-            3,
-        )
+        hail = hail_model(net)
+        times = {}
+        for planner in planners:
+            prior = planning_prior(planner, Prior(), **stats)
+            beliefs = Beliefs.initial(net.n_links, net.n_nodes, prior)
+            beliefs = beliefs.observe_links(driven, counts, window)
+            beliefs = beliefs.observe_nodes(watched, picked, seen - picked)
+            step = partial(
+                plan_step,
+                net,
+                beliefs,
+                nodes,
+                free,
+                slots,
+                planner=planner,
+                eta=0.9,
+                hail=hail,
+            )
+            times[planner] = best_of(lambda step=step: step(rng=np.random.default_rng(0)), 3)
+        cc = times["chance_constrained"]
         print(
             f"planning step, {n_nodes} nodes / {net.n_links} links / {n_vehicles} vehicles "
-            f"(posteriors -> forecast -> CC allocation -> assignment -> exploration): "
-            f"{t * 1e3:8.1f} ms (forecast alone {t_fc * 1e3:.1f} ms); ratio to np.sort(1e6) "
-            f"{t / ref:6.1f}"
+            f"(posteriors -> forecast -> allocation -> assignment -> exploration):"
         )
+        for planner, t in times.items():
+            target = " (target <= 3)" if planner != "chance_constrained" and n_nodes > 100 else ""
+            print(
+                f"  {planner:20s} {t * 1e3:8.1f} ms; ratio to np.sort(1e6) {t / ref:6.1f}; "
+                f"to the chance-constrained step {t / cc:5.2f}{target}"
+            )
 
 
 def main() -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from app.cli import run
-from app.engine import random_city_network
+from app.engine import PLANNERS, random_city_network
 from sim_client.experiments.paper import add_subcommand as add_experiment_subcommand
 from sim_client.options import DispatchOptions, add_arguments
 
@@ -150,7 +150,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper-campus")
     demo.add_argument(
         "--planner",
-        choices=["chance_constrained", "expected_value", "sensing"],
+        choices=[p for p in PLANNERS if p != "oracle"],
         default="chance_constrained",
     )
     demo.add_argument("--seed", type=int, default=0)

@@ -15,7 +15,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from app.engine import Prior
+from app.engine import PLANNERS, Prior
 from sim_client.options import DispatchOptions
 from sim_client.realtime import run_paced
 from sim_client.scenarios import scenario as make_scenario
@@ -26,13 +26,10 @@ from sim_client.world import EpisodeResult, World
 
 __all__ = ["PLANNER_ALIASES", "load_network", "run_episode"]
 
-PLANNER_ALIASES = {
+PLANNER_ALIASES: dict[str, str] = {
     "cc": "chance_constrained",
     "ev": "expected_value",
-    "chance_constrained": "chance_constrained",
-    "expected_value": "expected_value",
-    "sensing": "sensing",
-    "oracle": "oracle",
+    **{p: p for p in PLANNERS},
 }
 
 
@@ -120,7 +117,7 @@ def run_episode(
             horizon_s=sc.horizon_s,
             route_links=sc.route_links,
             true_counts=world.true_customer_counts if name == "oracle" else None,
-            settings=opts.settings(net, sc.horizon_s),
+            settings={**opts.settings(net, sc.horizon_s), "planner_seed": seed},
         )
     else:
         if not admin_token:

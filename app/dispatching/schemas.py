@@ -51,8 +51,14 @@ class PlanPublic(BaseModel):
     objective: float
     compute_ms: float
     prior: PriorPublic = Field(
-        description="the prior planned with (HAILFLEET_PRIOR_*; by default derived from the "
+        description="the configured prior (HAILFLEET_PRIOR_*; by default derived from the "
         "network, horizon and eta so that the first plans explore)"
+    )
+    pooled_prior: PriorPublic | None = Field(
+        None,
+        description="for the pooled planners (pooled_expected_value, pooled_served, thompson): "
+        "the configured prior re-centred on the network's pooled demand, which they plan with "
+        "and the posteriors are read under; null otherwise",
     )
 
 

@@ -28,7 +28,9 @@ from app.dispatching.schemas import (
     PriorPublic,
 )
 from app.engine import (
+    POOLED_PLANNERS,
     Beliefs,
+    HailModel,
     Network,
     Planner,
     Prior,
@@ -38,13 +40,24 @@ from app.engine import (
     exploring_prior,
     forecast,
     gamma_mean_var,
+    hail_model,
     plan_allocation,
+    planning_prior,
 )
 from app.errors import Invalid, NotFound
 from app.settings import Settings
 from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
 
-__all__ = ["Dispatcher", "beliefs_of", "derived_prior", "fit_plan", "prior_of", "replan_due"]
+__all__ = [
+    "Dispatcher",
+    "beliefs_of",
+    "derived_prior",
+    "fit_plan",
+    "hail_of",
+    "planning_beliefs",
+    "prior_of",
+    "replan_due",
+]
 
 # A claim older than this (wall-clock seconds) is taken to be a dead worker's.
 _TAKEOVER_S = 10.0
@@ -71,6 +84,28 @@ def prior_of(settings: Settings, net: Network) -> Prior:
     return derived_prior(
         net, s.horizon_s, s.eta, s.prior_link_beta, s.prior_fraction_a, s.prior_fraction_b
     )
+
+
+@lru_cache(maxsize=16)
+def hail_of(net: Network, wait_s: float) -> HailModel:
+    """:func:`app.engine.hail_model` of `net`, memoised like :func:`derived_prior`."""
+    return hail_model(net, wait_s=wait_s)
+
+
+def planning_beliefs(
+    settings: Settings, planner: Planner, net: Network, stats: Stats
+) -> tuple[Prior, Beliefs]:
+    """The prior `planner` plans with on `net` (:func:`app.engine.planning_prior` of
+    :func:`prior_of`: pooled for the pooled planners) and the posteriors under it."""
+    prior = planning_prior(
+        planner,
+        prior_of(settings, net),
+        pedestrians=stats.pedestrians,
+        window_s=stats.window_s,
+        customers=stats.customers,
+        non_customers=stats.non_customers,
+    )
+    return prior, beliefs_of(prior, stats)
 
 
 def beliefs_of(prior: Prior, stats: Stats) -> Beliefs:
@@ -229,7 +264,7 @@ class Dispatcher:
             by_id = self.true_counts(horizon)
             true_counts = np.array([by_id.get(n, 0) for n in net.node_ids], dtype=np.float64)
         with self.stores.write() as store:
-            beliefs = beliefs_of(prior_of(s, net), store.stats(network_id, net))
+            _, beliefs = planning_beliefs(s, self.planner, net, store.stats(network_id, net))
             n_free = store.free_placed_count()
             n_placed = store.placed_count()
             chance = self.planner == "chance_constrained"
@@ -243,7 +278,14 @@ class Dispatcher:
                 mass=s.eta if chance else 1.0 - 1e-9,
             )
             plan = plan_allocation(
-                fc, planner=self.planner, n_vehicles=n_free, eta=s.eta, true_counts=true_counts
+                fc,
+                planner=self.planner,
+                n_vehicles=n_free,
+                eta=s.eta,
+                true_counts=true_counts,
+                hail=hail_of(net, s.customer_wait_s),
+                # One stream per (network, horizon, fleet): replicas and replays draw alike.
+                rng=np.random.default_rng([s.planner_seed, network_id, horizon, n_placed]),
             )
             elapsed = (time.perf_counter() - start) * 1e3
             self.ctx.metrics.planning.observe(elapsed / 1e3)
@@ -369,8 +411,9 @@ class Dispatcher:
                 if state.assigned_revision != state.fleet_revision or (
                     state.assigned_horizon != horizon
                 ):
-                    prior = prior_of(self.ctx.settings, net)
-                    beliefs = beliefs_of(prior, store.stats(network_id, net))
+                    _, beliefs = planning_beliefs(
+                        self.ctx.settings, self.planner, net, store.stats(network_id, net)
+                    )
                     vehicles = np.array(plan.vehicles, dtype=np.int64)
                     self._assign(store, net, beliefs, vehicles, horizon)
         return net, horizon
@@ -418,7 +461,13 @@ class Dispatcher:
         )
 
     def plan(self) -> PlanPublic:
-        plan, _network_id, net, horizon = self.ensure_plan()
+        plan, network_id, net, horizon = self.ensure_plan()
+        pooled = None
+        if self.planner in POOLED_PLANNERS:
+            with self.stores.read() as store:
+                stats = store.stats(network_id, net)
+            prior, _ = planning_beliefs(self.ctx.settings, self.planner, net, stats)
+            pooled = PriorPublic(**asdict(prior))
         counts = plan.vehicles
         return PlanPublic(
             horizon=horizon,
@@ -430,6 +479,7 @@ class Dispatcher:
             objective=plan.objective,
             compute_ms=plan.compute_ms,
             prior=PriorPublic(**asdict(prior_of(self.ctx.settings, net))),
+            pooled_prior=pooled,
         )
 
     # -- posterior reads -----------------------------------------------------------------
@@ -437,7 +487,7 @@ class Dispatcher:
     def _beliefs(self, store: Store) -> tuple[Network, Stats, Beliefs]:
         network_id, net = store.current_network()
         stats = store.stats(network_id, net)
-        return net, stats, beliefs_of(prior_of(self.ctx.settings, net), stats)
+        return net, stats, planning_beliefs(self.ctx.settings, self.planner, net, stats)[1]
 
     def link_posteriors(self, store: Store) -> list[LinkPosteriorPublic]:
         net, stats, bel = self._beliefs(store)

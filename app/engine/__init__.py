@@ -5,10 +5,20 @@ No web framework, database, files, wall clock or global random state: randomness
 """
 
 from app.engine._arrivals import arrival_cdf, arrival_pmf
+from app.engine._pooling import pooled_prior
 from app.engine._priors import exploring_prior
+from app.engine._served import (
+    HailModel,
+    RateGrid,
+    explorer_value,
+    hail_model,
+    posterior_grid,
+    served_cost,
+)
 from app.engine.assignment import Assignment, VehicleKind, assign_vehicles
 from app.engine.dispatch import (
     PLANNERS,
+    POOLED_PLANNERS,
     Forecast,
     Plan,
     Planner,
@@ -16,6 +26,7 @@ from app.engine.dispatch import (
     forecast,
     plan_allocation,
     plan_step,
+    planning_prior,
 )
 from app.engine.exploration import plan_exploration, route_gains, variance_reduction
 from app.engine.network import Network, Speeds, grid_network, random_city_network
@@ -39,13 +50,16 @@ from app.engine.posterior import (
 
 __all__ = [
     "PLANNERS",
+    "POOLED_PLANNERS",
     "Assignment",
     "Beliefs",
     "Forecast",
+    "HailModel",
     "Network",
     "Plan",
     "Planner",
     "Prior",
+    "RateGrid",
     "Speeds",
     "StepResult",
     "VehicleKind",
@@ -57,18 +71,24 @@ __all__ = [
     "beta_mean_var",
     "chance_cost_matrix",
     "expected_value_cost",
+    "explorer_value",
     "exploring_prior",
     "forecast",
     "gamma_mean_var",
     "grid_network",
+    "hail_model",
     "node_rates",
     "oracle_cost",
     "plan_allocation",
     "plan_exploration",
     "plan_step",
+    "planning_prior",
+    "pooled_prior",
+    "posterior_grid",
     "random_city_network",
     "route_gains",
     "sensing_plan",
+    "served_cost",
     "update_fractions",
     "update_link_rates",
     "variance_reduction",

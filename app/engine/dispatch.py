@@ -18,14 +18,17 @@ import numpy as np
 import numpy.typing as npt
 
 from app.engine._arrivals import arrival_cdf
+from app.engine._pooling import pooled_prior
+from app.engine._served import HailModel, RateGrid, hail_model, posterior_grid, served_cost
 from app.engine._validation import integer, real_array
 from app.engine.assignment import Assignment, assign_vehicles
 from app.engine.network import Network
 from app.engine.planning import allocate, chance_cost_matrix, expected_value_cost, sensing_plan
-from app.engine.posterior import Beliefs
+from app.engine.posterior import Beliefs, Prior
 
 __all__ = [
     "PLANNERS",
+    "POOLED_PLANNERS",
     "Forecast",
     "Plan",
     "Planner",
@@ -33,12 +36,27 @@ __all__ = [
     "forecast",
     "plan_allocation",
     "plan_step",
+    "planning_prior",
 ]
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-Planner = Literal["chance_constrained", "expected_value", "sensing", "oracle"]
+Planner = Literal[
+    "chance_constrained",
+    "expected_value",
+    "sensing",
+    "oracle",
+    "served",
+    "pooled_expected_value",
+    "pooled_served",
+    "thompson",
+]
 PLANNERS: tuple[Planner, ...] = get_args(Planner)
+POOLED_PLANNERS: frozenset[Planner] = frozenset(
+    {"pooled_expected_value", "pooled_served", "thompson"}
+)
+"""Planners that plan on :func:`~app.engine.pooled_prior` beliefs (see :func:`planning_prior`)."""
+_SERVED_PLANNERS: frozenset[Planner] = frozenset({"served", "pooled_served", "thompson"})
 
 # The forecast's count range grows (doubling) until every node's CDF reaches this mass.
 _CDF_MASS = 1.0 - 1e-9
@@ -201,6 +219,56 @@ def forecast(
     return Forecast(alpha=alpha, beta=beta, a=a, b=b, horizon=float(horizon), mean=mean, cdf=cdf)
 
 
+def planning_prior(
+    planner: Planner,
+    prior: Prior,
+    *,
+    pedestrians: npt.ArrayLike,
+    window_s: npt.ArrayLike,
+    customers: npt.ArrayLike,
+    non_customers: npt.ArrayLike,
+) -> Prior:
+    """The prior a planner plans with: `prior`, or for :data:`POOLED_PLANNERS` its pooled form.
+
+    Parameters
+    ----------
+    planner : str
+        One of :data:`PLANNERS`.
+    prior : Prior
+        The configured prior.
+    pedestrians, window_s, customers, non_customers : array_like
+        Every link's and node's statistics, as :func:`~app.engine.pooled_prior` takes them.
+
+    Returns
+    -------
+    Prior
+
+    Raises
+    ------
+    ValueError
+        If `planner` is unknown, or as :func:`~app.engine.pooled_prior` raises.
+
+    Examples
+    --------
+    >>> p = Prior(0.01, 60.0, 1.0, 1.0)
+    >>> stats = dict(pedestrians=[6], window_s=[60.0], customers=[0], non_customers=[0])
+    >>> planning_prior("expected_value", p, **stats) == p
+    True
+    >>> round(planning_prior("pooled_served", p, **stats).link_alpha, 3)
+    3.005
+    """
+    if planner not in PLANNERS:
+        raise ValueError(f"planner must be one of {PLANNERS}, got {planner!r}")
+    stats = {
+        "pedestrians": pedestrians,
+        "window_s": window_s,
+        "customers": customers,
+        "non_customers": non_customers,
+    }
+    pooled = pooled_prior(prior, **stats)
+    return pooled if planner in POOLED_PLANNERS else prior
+
+
 def plan_allocation(
     fc: Forecast,
     *,
@@ -208,23 +276,49 @@ def plan_allocation(
     n_vehicles: int,
     eta: float = 0.9,
     true_counts: npt.ArrayLike | None = None,
+    hail: HailModel | None = None,
+    rng: np.random.Generator | None = None,
+    points: int = 16,
 ) -> Plan:
     """Decide how many vehicles wait at each node for one horizon.
 
     Parameters
     ----------
     fc : Forecast
-        The horizon's forecast.
-    planner : {"chance_constrained", "expected_value", "sensing", "oracle"}
-        Chance-constrained (paper eq. cc4_objective with the node costs of eq. cc3_objective
-        at risk threshold `eta`), expected value (eq. ev_objective_revised), sensing (no
-        vehicle waits) or oracle (expected value with `true_counts` in place of the mean).
+        The horizon's forecast.  The pooled planners (:data:`POOLED_PLANNERS`) expect it made
+        from beliefs under :func:`planning_prior`; the planner itself cannot tell.
+    planner : str
+        One of :data:`PLANNERS`.  The paper's:
+
+        * ``"chance_constrained"``: eq. cc4_objective with the node costs of eq.
+          cc3_objective at risk threshold `eta`;
+        * ``"expected_value"``: eq. ev_objective_revised;
+        * ``"sensing"``: no vehicle waits;
+        * ``"oracle"``: expected value with `true_counts` in place of the mean.
+
+        Beyond the paper:
+
+        * ``"served"``: maximise the customers the fleet is expected to serve, waiting or
+          exploring (:func:`~app.engine.served_cost` on the posterior grid of
+          :func:`~app.engine.posterior_grid` with `points` quantiles per factor);
+        * ``"pooled_expected_value"``: expected value, on pooled beliefs;
+        * ``"pooled_served"``: served, on pooled beliefs;
+        * ``"thompson"``: served on one draw of every node's rate and fraction from its
+          (pooled) posterior, as if the draw were the truth: exploration by posterior
+          sampling.
     n_vehicles : int
         Vehicles available to wait, ``>= 0``.
     eta : float, default 0.9
         Risk threshold of the chance-constrained planner, in (0, 1).
     true_counts : array_like of int, shape (N,), optional
         The horizon's actual customer arrivals; required by, and only used by, the oracle.
+    hail : HailModel, optional
+        The street model of the served planners (required by them;
+        :func:`~app.engine.hail_model`).
+    rng : numpy.random.Generator, optional
+        The draws of the Thompson planner (required by it, unused by the others).
+    points : int, default 16
+        Quantiles per factor of the served planners' posterior grid.
 
     Returns
     -------
@@ -233,8 +327,8 @@ def plan_allocation(
     Raises
     ------
     ValueError
-        If `planner` is unknown, `n_vehicles` is negative, `eta` is outside (0, 1), or
-        `true_counts` is missing for the oracle or has the wrong shape.
+        If `planner` is unknown, `n_vehicles` is negative, `eta` is outside (0, 1), or a
+        planner's required argument (`true_counts`, `hail`, `rng`) is missing or malformed.
 
     Examples
     --------
@@ -244,6 +338,10 @@ def plan_allocation(
     >>> f = forecast(net, Beliefs.initial(net.n_links, net.n_nodes), horizon=300.0)
     >>> plan_allocation(f, planner="sensing", n_vehicles=3).vehicles.tolist()
     [0, 0, 0, 0]
+    >>> from app.engine import hail_model
+    >>> p = plan_allocation(f, planner="served", n_vehicles=3, hail=hail_model(net))
+    >>> int(p.vehicles.sum()) <= 3
+    True
     """
     if planner not in PLANNERS:
         raise ValueError(f"planner must be one of {PLANNERS}, got {planner!r}")
@@ -253,7 +351,17 @@ def plan_allocation(
         vehicles = np.asarray(sensing_plan(n_nodes), dtype=np.int64)
         cost = np.zeros((n_nodes, n_vehicles + 1))
         return Plan(planner, None, vehicles, cost, 0.0)
-    if planner == "chance_constrained":
+    if planner in _SERVED_PLANNERS:
+        if not isinstance(hail, HailModel):
+            raise ValueError(f"the {planner} planner needs hail, a HailModel")
+        if planner == "thompson":
+            if not isinstance(rng, np.random.Generator):
+                raise ValueError("the thompson planner needs rng, a numpy.random.Generator")
+            grid = RateGrid.known(rng.beta(fc.a, fc.b) * rng.gamma(fc.alpha, 1.0 / fc.beta))
+        else:
+            grid = posterior_grid(fc.alpha, fc.beta, fc.a, fc.b, points=points)
+        cost = served_cost(grid, n_vehicles, horizon=fc.horizon, model=hail)
+    elif planner == "chance_constrained":
         if not (0.0 < eta < 1.0):
             raise ValueError(f"eta must be in (0, 1), got {eta!r}")
         if fc.cdf.shape[1] == 0:
@@ -264,7 +372,7 @@ def plan_allocation(
                 [cdf, np.repeat(cdf[:, -1:], n_vehicles + 1 - cdf.shape[1], axis=1)], axis=1
             )
         cost = np.asarray(chance_cost_matrix(cdf, eta), dtype=np.float64)[:, : n_vehicles + 1]
-    elif planner == "expected_value":
+    elif planner in ("expected_value", "pooled_expected_value"):
         cost = np.asarray(expected_value_cost(fc.mean, n_vehicles), dtype=np.float64)
     else:
         if true_counts is None:
@@ -291,6 +399,8 @@ def plan_step(
     eta: float = 0.9,
     horizon: float = 300.0,
     true_counts: npt.ArrayLike | None = None,
+    hail: HailModel | None = None,
+    rng: np.random.Generator | None = None,
 ) -> StepResult:
     """Plan one horizon: posteriors, forecast, allocation, assignment and exploration.
 
@@ -311,6 +421,13 @@ def plan_step(
         Horizon length in seconds.
     true_counts : array_like, optional
         Actual arrivals over the horizon, for the oracle planner only.
+    hail : HailModel, optional
+        The served planners' street model; default :func:`~app.engine.hail_model` of
+        `network`.
+    rng : numpy.random.Generator, optional
+        The Thompson planner's draws (required by it).
+
+    The pooled planners expect `beliefs` made under :func:`planning_prior`.
 
     Returns
     -------
@@ -334,8 +451,19 @@ def plan_step(
     """
     free = np.asarray(vehicle_free, dtype=bool).reshape(-1)
     n_free = int(free.sum())
-    fc = forecast(network, beliefs, horizon=horizon, min_count=n_free)
-    plan = plan_allocation(fc, planner=planner, n_vehicles=n_free, eta=eta, true_counts=true_counts)
+    chance = planner == "chance_constrained"
+    fc = forecast(network, beliefs, horizon=horizon, min_count=n_free, with_cdf=chance)
+    if hail is None and planner in _SERVED_PLANNERS:
+        hail = hail_model(network)
+    plan = plan_allocation(
+        fc,
+        planner=planner,
+        n_vehicles=n_free,
+        eta=eta,
+        true_counts=true_counts,
+        hail=hail,
+        rng=rng,
+    )
     assignment = assign_vehicles(
         network,
         plan.vehicles,

@@ -3,6 +3,7 @@
 from sim_client.experiments.paper import (
     ETAS,
     EXPERIMENTS,
+    OUR_PLANNERS,
     EpisodeFn,
     EpisodeSpec,
     PaperConfig,
@@ -15,6 +16,7 @@ from sim_client.experiments.paper import (
 __all__ = [
     "ETAS",
     "EXPERIMENTS",
+    "OUR_PLANNERS",
     "EpisodeFn",
     "EpisodeSpec",
     "PaperConfig",

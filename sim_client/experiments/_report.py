@@ -26,6 +26,17 @@ _NAMES = {
     "chance_constrained": "chance-constrained",
     "oracle": "oracle",
     "stationary_counter": "stationary counter",
+    "served": "served hails",
+    "pooled_expected_value": "pooled expected value",
+    "pooled_served": "pooled served hails",
+    "thompson": "Thompson (pooled, served hails)",
+}
+_PLANNER_NOTES = {
+    "served": "maximises expected hails served, waiting (Erlang loss with refills) or "
+    "exploring, on the paper's posteriors",
+    "pooled_expected_value": "the paper's expected value on pooled-prior posteriors",
+    "pooled_served": "served hails on pooled-prior posteriors",
+    "thompson": "served hails on one draw from the pooled-prior posteriors",
 }
 
 
@@ -180,6 +191,83 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
                 resolved=not paired or bool(margins and min(margins) > 0.0),
             )
         )
+
+
+def _resolved_above(p: Mapping[str, Any]) -> bool:
+    d, se = p.get("diff_mean"), p.get("diff_se")
+    return d is not None and se is not None and float(d) > 2.0 * float(se)
+
+
+def _planners(results: Mapping[str, Any], lines: list[str]) -> None:
+    """Every planner against expected value and chance-constrained, paired, and a default."""
+    ride = results["ride_hailing"]
+    comp = results["comparisons"]
+    eta = comp["eta"]
+    table = comp.get("planners", {})
+    ours = [p for p in results["config"].get("planners", []) if p in ride]
+    if not table:
+        return
+    lines += [
+        "## Planners beyond the paper",
+        "",
+        "".join(f"- `{p}`: {_PLANNER_NOTES.get(p, p)}.\n" for p in ours),
+        f"Served fraction, and its paired difference (same runs) against expected value and "
+        f"chance-constrained (eta {eta:g}) ± 2 SE; maximum horizon cost; vehicle-minutes of "
+        "the fleet under wait orders and under exploration routes in the hour (mean ± std).",
+        "",
+        f"| planner | served | vs expected value | vs chance-constrained {eta:g} | "
+        "max horizon cost | vehicle-min waiting | vehicle-min exploring |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    none = {"mean": None, "std": None}
+    rows: list[tuple[str, Mapping[str, Any], Mapping[str, Any]]] = [
+        (_NAMES.get(p, p), ride[p], table[p]) for p in ("sensing", "expected_value")
+    ]
+    cc_row = {
+        "vs_expected_value": comp["chance_constrained_vs_expected_value"]["served_fraction"],
+        "vs_chance_constrained": None,
+    }
+    rows.append(
+        (f"chance-constrained, eta {eta:g}", ride["chance_constrained"][f"{eta:g}"], cc_row)
+    )
+    rows += [(_NAMES.get(p, p), ride[p], table[p]) for p in ("oracle", *ours)]
+    for name, r, paired in rows:
+        vs_ev, vs_cc = (
+            "reference"
+            if paired is None
+            or paired[key] is None
+            or (name, key) == (_NAMES["expected_value"], "vs_expected_value")
+            else f"{_pct(paired[key]['relative'])}, {_noise(paired[key])}"
+            for key in ("vs_expected_value", "vs_chance_constrained")
+        )
+        lines.append(
+            f"| {name} | {_ms(r['served_fraction'])} | {vs_ev} | {vs_cc} | "
+            f"{_ms(r['max_cost'])} | {_ms(r.get('waiting_vehicle_min', none))} | "
+            f"{_ms(r.get('exploring_vehicle_min', none))} |"
+        )
+    winners = [
+        p
+        for p in ours
+        if _resolved_above(table[p]["vs_expected_value"])
+        and _resolved_above(table[p]["vs_chance_constrained"])
+    ]
+    lines.append("")
+    if winners:
+        best = max(winners, key=lambda p: float(ride[p]["served_fraction"]["mean"]))
+        others = [p for p in winners if p != best]
+        lines.append(
+            f"On this network `{best}` serves the most hails of the planners that serve more "
+            f"than both expected value and chance-constrained (eta {eta:g}) beyond 2 SE"
+            + (f" (also above both: {', '.join(f'`{p}`' for p in others)})" if others else "")
+            + "; the oracle needs the future and is no candidate. By this run it is the "
+            "planner a service on this network should default to."
+        )
+    else:
+        lines.append(
+            "No planner beyond the paper serves more than both expected value and "
+            f"chance-constrained (eta {eta:g}) beyond 2 SE on this network."
+        )
+    lines.append("")
 
 
 def _at(times: Sequence[float], values: Sequence[Any], t: float) -> Any:
@@ -447,6 +535,7 @@ def write_report(
     claims: list[_Claim] = []
     if "ride_hailing" in results:
         _ride_hailing(results, lines, claims)
+        _planners(results, lines)
     if "estimation" in results:
         _estimation(results, lines, claims)
     if "planner_comparison" in results:

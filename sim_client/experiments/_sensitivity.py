@@ -98,7 +98,11 @@ def run_sensitivity(
     out: dict[str, Any] = {}
     for name, text, overrides in cases:
         config = replace(
-            base, experiments=("estimation", "ride_hailing"), etas=(0.9,), **dict(overrides)
+            base,
+            experiments=("estimation", "ride_hailing"),
+            etas=(0.9,),
+            planners=(),
+            **dict(overrides),
         )
         results = run_paper(config, episode_fn=episode_fn, n_jobs=n_jobs, progress=progress)
         out[name] = {"description": text, "overrides": dict(overrides), **_summary(results)}

@@ -34,7 +34,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from app.engine import Prior
+from app.engine import PLANNERS, Prior
 from sim_client.experiments._planner_comparison import DEFAULT_STDS, planner_comparison
 from sim_client.options import DispatchOptions
 from sim_client.options import add_arguments as add_dispatch_arguments
@@ -43,6 +43,7 @@ from sim_client.scenarios import scenario as make_scenario
 __all__ = [
     "ETAS",
     "EXPERIMENTS",
+    "OUR_PLANNERS",
     "EpisodeFn",
     "EpisodeSpec",
     "PaperConfig",
@@ -63,12 +64,18 @@ ESTIMATION_STRATEGIES: Final[tuple[str, ...]] = (
     "stationary_counter",
 )
 _BASELINES: Final[tuple[str, ...]] = ("sensing", "expected_value", "oracle")
+OUR_PLANNERS: Final[tuple[str, ...]] = tuple(
+    p for p in PLANNERS if p not in (*_BASELINES, "chance_constrained")
+)
+"""The engine's planners beyond the paper's, run by default in the ride-hailing experiment."""
 _SCENARIOS: Final[tuple[str, ...]] = ("paper-campus", "mit-tech-square")
 # Optional per-episode diagnostics, summarised when every episode reports them.
 _DIAGNOSTICS: Final[tuple[str, ...]] = (
     "waiting_vehicles",
     "waiting_first_horizon",
     "waiting_at_customer_origins",
+    "waiting_vehicle_min",
+    "exploring_vehicle_min",
     "customer_origins_undriven",
     "customer_origins_unwatched",
 )
@@ -110,6 +117,9 @@ class EpisodeSpec:
         the default is the flat prior).
     customer_fraction : float
         Customer fraction of the scenario's three customer routes.
+    planner_seed : int
+        Seed of the dispatcher's own draws (the Thompson planner's), from the run's seed
+        sequence: the same for every planner of a run, independent of its pedestrians.
     """
 
     planner: str
@@ -122,6 +132,7 @@ class EpisodeSpec:
     waiting_link_counts: bool = False
     prior: tuple[float, float, float, float] = (1.0, 60.0, 1.0, 1.0)
     customer_fraction: float = 0.5
+    planner_seed: int = 0
 
     def seed_sequence(self) -> np.random.SeedSequence:
         """A new ``SeedSequence`` for the world's generator, the same on every call.
@@ -175,6 +186,9 @@ class PaperConfig:
     customer_fraction : float
         Customer fraction of the three customer routes (0.5; see
         :func:`sim_client.world.random_routes_scenario`).
+    planners : tuple of str
+        Planners beyond the paper's for the ride-hailing experiment (default
+        :data:`OUR_PLANNERS`, all of them), paired with the paper's on the same runs.
     """
 
     runs: int = 100
@@ -192,6 +206,7 @@ class PaperConfig:
     prior_fraction_a: float = 1.0
     prior_fraction_b: float = 1.0
     customer_fraction: float = 0.5
+    planners: tuple[str, ...] = OUR_PLANNERS
 
     def options(self) -> DispatchOptions:
         """The dispatcher's prior and sensors (eta: `estimation_eta`, the prior rule's)."""
@@ -233,6 +248,12 @@ class PaperConfig:
             raise ValueError(f"etas and estimation_eta must be floats in (0, 1), got {etas}")
         if len({_eta_key(e) for e in self.etas}) != len(self.etas):
             raise ValueError(f"etas must be distinct, got {self.etas}")
+        if any(p not in OUR_PLANNERS for p in self.planners) or len(set(self.planners)) != len(
+            self.planners
+        ):
+            raise ValueError(
+                f"planners must be distinct planners of {OUR_PLANNERS}, got {self.planners}"
+            )
         f = self.customer_fraction
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0.0 < f <= 1.0:
             raise ValueError(f"customer_fraction must be in (0, 1], got {f!r}")
@@ -252,6 +273,7 @@ class PaperConfig:
             "stds": list(self.stds),
             "waiting_link_counts": self.waiting_link_counts,
             "customer_fraction": self.customer_fraction,
+            "planners": list(self.planners),
             "prior_rule": "exploring" if self.prior_link_alpha is None else "given",
             "prior": asdict(self.prior()),
         }
@@ -266,6 +288,7 @@ def _planner_configs(config: PaperConfig) -> list[tuple[str, float | None]]:
     if "ride_hailing" in config.experiments:
         wanted += [(p, None) for p in _BASELINES]
         wanted += [("chance_constrained", e) for e in config.etas]
+        wanted += [(p, None) for p in config.planners]
     if "estimation" in config.experiments:
         wanted += [
             ("sensing", None),
@@ -312,9 +335,11 @@ def episode_specs(config: PaperConfig) -> list[EpisodeSpec]:
     prior = (p.link_alpha, p.link_beta, p.fraction_a, p.fraction_b)
     world_seeds = []
     route_seeds = []
+    planner_seeds = []
     for run_seed in np.random.SeedSequence(config.seed).spawn(2)[1].spawn(config.runs):
-        world, routes = run_seed.spawn(2)
+        world, routes, planner = run_seed.spawn(3)
         world_seeds.append(world)
+        planner_seeds.append(int(planner.generate_state(1)[0]))
         route_seeds.append(
             int(routes.generate_state(1)[0])
             if config.scenario_seed is None
@@ -332,6 +357,7 @@ def episode_specs(config: PaperConfig) -> list[EpisodeSpec]:
             waiting_link_counts=config.waiting_link_counts,
             prior=prior,
             customer_fraction=config.customer_fraction,
+            planner_seed=planner_seeds[run],
         )
         for planner, eta in configs
         for run in range(config.runs)
@@ -354,7 +380,9 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         diagnostics of its plans: ``waiting_vehicles`` (vehicles the plan keeps waiting,
         mean over horizons), ``waiting_first_horizon`` (the same in the first horizon) and
         ``waiting_at_customer_origins`` (the share of those waiting
-        at an origin of a customer-carrying route; NaN if none waited).
+        at an origin of a customer-carrying route; NaN if none waited), and the fleet's
+        vehicle-minutes under wait orders and exploration routes (``waiting_vehicle_min``,
+        ``exploring_vehicle_min``, from :attr:`EpisodeResult.vehicle_s`).
     """
     from sim_client.transports.inprocess import InProcessTransport
     from sim_client.world import World
@@ -381,6 +409,8 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
             "prior_link_beta": prior.link_beta,
             "prior_fraction_a": prior.fraction_a,
             "prior_fraction_b": prior.fraction_b,
+            "customer_wait_s": scenario.wait_s,
+            "planner_seed": spec.planner_seed,
         },
     )
     try:
@@ -406,6 +436,8 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
         "waiting_at_customer_origins": at_origins / sum(waiting) if sum(waiting) else math.nan,
         "customer_origins_undriven": undriven / len(origins) if origins else math.nan,
         "customer_origins_unwatched": unwatched / len(origins) if origins else math.nan,
+        "waiting_vehicle_min": result.vehicle_s["waiting"] / 60.0,
+        "exploring_vehicle_min": result.vehicle_s["exploring"] / 60.0,
         "served_fraction": float(result.served_fraction),
         "max_cost": float(result.max_cost),
         "customers": int(result.customers),
@@ -467,9 +499,15 @@ def _run_episodes(
 def _stats(values: Sequence[float]) -> dict[str, Any]:
     arr = np.asarray(values, dtype=np.float64)
     ok = arr[np.isfinite(arr)]
+    runs = [float(x) if math.isfinite(x) else None for x in arr.tolist()]
     if ok.size == 0:
-        return {"mean": None, "std": None, "n": 0}
-    return {"mean": float(ok.mean()), "std": float(ok.std()), "n": int(ok.size)}
+        return {"mean": None, "std": None, "n": 0, "runs": runs}
+    return {
+        "mean": float(ok.mean()),
+        "std": float(ok.std()),
+        "n": int(ok.size),
+        "runs": runs,
+    }
 
 
 def _paired(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
@@ -517,7 +555,7 @@ def _aggregate(
 
     out: dict[str, Any] = {}
     if "ride_hailing" in config.experiments:
-        ride: dict[str, Any] = {p: summary(p, None) for p in _BASELINES}
+        ride: dict[str, Any] = {p: summary(p, None) for p in (*_BASELINES, *config.planners)}
         ride["chance_constrained"] = {
             _eta_key(e): summary("chance_constrained", e) for e in config.etas
         }
@@ -556,6 +594,18 @@ def _aggregate(
                 )
                 for e in config.etas
             },
+        }
+        # Every planner against the paper's two, paired by run.
+        cc_ref = metric("chance_constrained", ref, "served_fraction")
+        comparisons["planners"] = {
+            p: {
+                "vs_expected_value": _paired(
+                    metric(p, None, "served_fraction"),
+                    metric("expected_value", None, "served_fraction"),
+                ),
+                "vs_chance_constrained": _paired(metric(p, None, "served_fraction"), cc_ref),
+            }
+            for p in ("sensing", "expected_value", "oracle", *config.planners)
         }
         out["comparisons"] = comparisons
     if "estimation" in config.experiments:
@@ -742,6 +792,7 @@ def _cli(args: argparse.Namespace) -> int:
         prior_fraction_a=args.prior_fraction_a,
         prior_fraction_b=args.prior_fraction_b,
         customer_fraction=args.customer_fraction,
+        planners=OUR_PLANNERS if args.planners is None else _csv(args.planners),
     )
     jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
     _check_jobs(jobs, args.backend, args.scheduler)
@@ -821,6 +872,12 @@ def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         type=float,
         default=0.5,
         help="customer fraction of the three customer routes (0.5)",
+    )
+    paper.add_argument(
+        "--planners",
+        default=None,
+        help=f"comma-separated planners beyond the paper's (default all: {','.join(OUR_PLANNERS)};"
+        " empty: none)",
     )
     add_dispatch_arguments(paper, eta=False)
     paper.add_argument("--notes", default=None, help="markdown file for the report's Investigation")

@@ -112,6 +112,8 @@ _HEARTBEAT_S: Final = 60.0
 _SAMPLE_S: Final = 60.0
 _ORDER_KINDS: Final = frozenset({"wait", "route", "serve", "idle"})
 
+_ORDER_ACTIVITY: Final = {"wait": "waiting", "route": "exploring"}
+
 _TRANSIENT: Final = 0
 _WAITING: Final = 1
 _DRIVING: Final = 2
@@ -147,6 +149,22 @@ class EpisodeResult:
     reports, link_traversals, assignments_applied, assignment_requests, dropoffs : int
         Batches sent, links driven to their end, orders applied, ``assignment()`` calls and
         drop-offs.
+    vehicle_s : dict of str to float
+        Vehicle-seconds per activity, summed over the vehicles from 0 to the episode's end
+        (:attr:`World.end_time`), with exactly the keys ``"waiting"``, ``"exploring"``,
+        ``"serving"`` and ``"idle"``; they add up to ``n_vehicles * end_time``.  A vehicle's
+        activity at time ``t`` is set by the last of its :attr:`World.trace` events of kind
+        ``"order"``, ``"pickup"`` or ``"dropoff"`` at or before ``t`` (in trace order):
+
+        - an applied order of kind ``wait``: ``"waiting"``, driving to the node or waiting
+          there;
+        - an applied order of kind ``route``: ``"exploring"``, also once the route is driven,
+          until its next such event;
+        - an applied order of kind ``serve`` or ``idle``: ``"idle"``;
+        - a pickup: ``"serving"``; a drop-off: ``"idle"``.
+
+        Before its first such event a vehicle is ``"idle"``.  An order counts from when it is
+        applied, also while the vehicle finishes the link it is on.
     """
 
     duration_s: float
@@ -165,6 +183,7 @@ class EpisodeResult:
     assignments_applied: int
     assignment_requests: int
     dropoffs: int
+    vehicle_s: dict[str, float]
 
     def to_dict(self) -> dict[str, Any]:
         """The result as plain JSON-able values (tuples become lists).
@@ -215,6 +234,28 @@ class _Vehicle:
         self.applied: object = None
         self.needs_order = True
         self.seq = 0
+
+
+def _vehicle_seconds(trace: list[tuple[Any, ...]], n_vehicles: int, end: float) -> dict[str, float]:
+    """Vehicle-seconds per activity during ``[0, end]``, as :class:`EpisodeResult` defines."""
+    totals = {"waiting": 0.0, "exploring": 0.0, "serving": 0.0, "idle": 0.0}
+    activity = ["idle"] * n_vehicles
+    since = [0.0] * n_vehicles
+    for t, kind, v, *details in trace:
+        if kind == "order":
+            new = _ORDER_ACTIVITY.get(details[0], "idle")
+        elif kind == "pickup":
+            new = "serving"
+        elif kind == "dropoff":
+            new = "idle"
+        else:
+            continue
+        totals[activity[v]] += t - since[v]
+        activity[v] = new
+        since[v] = t
+    for v in range(n_vehicles):
+        totals[activity[v]] += end - since[v]
+    return totals
 
 
 def _check_rng(rng: object) -> np.random.Generator:
@@ -551,6 +592,7 @@ class World:
             assignments_applied=counts["assignments_applied"],
             assignment_requests=counts["assignment_requests"],
             dropoffs=counts["dropoffs"],
+            vehicle_s=_vehicle_seconds(self.trace, len(self._vehicles), self._end),
         )
 
     def _check_network(self, data: Json) -> None:

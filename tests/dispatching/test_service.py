@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from fastapi.testclient import TestClient
 
 from tests.conftest import register
@@ -194,3 +195,59 @@ def test_an_explorer_keeps_its_route_into_the_next_horizon(database_url: str) ->
         assert c.get("/v1/plan").json()["horizon"] == 1
         again = c.get(f"/v1/vehicles/{vid}/assignment", headers=auth).json()
         assert (again["route"], again["version"]) == (first["route"], first["version"])
+
+
+def test_a_pooled_planner_plans_and_reads_under_the_pooled_prior(database_url: str) -> None:
+    from app.engine import Prior, pooled_prior
+    from app.main import create_app
+    from tests.conftest import make_settings
+
+    settings = make_settings(database_url, planner="pooled_served", prior_link_alpha=0.02)
+    with TestClient(create_app(settings)) as c:
+        net = c.get("/v1/network").json()
+        node = net["nodes"][0]["id"]
+        out = [link["id"] for link in net["links"] if link["origin"] == node]
+        vid, auth = register(c, "v0")
+        body = {
+            "seq": 1,
+            "event_time": 1.0,
+            "link_counts": [
+                {"link": link, "pedestrians": 6, "window_s": 30.0, "time": 1.0} for link in out
+            ],
+            "status": {"node": node, "state": "free", "time": 1.0},
+        }
+        assert c.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth).is_success
+        plan = c.get("/v1/plan").json()
+        configured = Prior(0.02, 60.0, 1.0, 1.0)
+        n_links, n_nodes = len(net["links"]), len(net["nodes"])
+        want = pooled_prior(
+            configured,
+            pedestrians=[6.0] * len(out) + [0.0] * (n_links - len(out)),
+            window_s=[30.0] * len(out) + [0.0] * (n_links - len(out)),
+            customers=[0.0] * n_nodes,
+            non_customers=[0.0] * n_nodes,
+        )
+        assert plan["planner"] == "pooled_served"
+        assert plan["prior"] == {
+            "link_alpha": 0.02,
+            "link_beta": 60.0,
+            "fraction_a": 1.0,
+            "fraction_b": 1.0,
+        }
+        assert plan["pooled_prior"] == pytest.approx(
+            {
+                "link_alpha": want.link_alpha,
+                "link_beta": want.link_beta,
+                "fraction_a": want.fraction_a,
+                "fraction_b": want.fraction_b,
+            }
+        )
+        # A link nobody drove reads the network's pooled rate, not the configured prior's.
+        links = {p["link"]: p for p in c.get("/v1/posteriors/links").json()}
+        quiet = next(link["id"] for link in net["links"] if link["origin"] != node)
+        assert links[quiet]["alpha"] == pytest.approx(want.link_alpha)
+        assert links[out[0]]["alpha"] == pytest.approx(want.link_alpha + 6.0)
+
+
+def test_the_paper_planners_report_no_pooled_prior(client: TestClient) -> None:
+    assert client.get("/v1/plan").json()["pooled_prior"] is None

@@ -10,13 +10,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.engine import (
+    PLANNERS,
+    POOLED_PLANNERS,
     Beliefs,
+    Prior,
+    RateGrid,
+    allocate,
     arrival_cdf,
     chance_cost_matrix,
     forecast,
     grid_network,
+    hail_model,
     plan_allocation,
     plan_step,
+    planning_prior,
+    pooled_prior,
+    posterior_grid,
+    served_cost,
 )
 
 
@@ -114,6 +124,83 @@ def test_plan_allocation_validates(net) -> None:  # type: ignore[no-untyped-def]
         plan_allocation(fc, planner="chance_constrained", n_vehicles=1, eta=1.0)
     with pytest.raises(ValueError, match="n_vehicles"):
         plan_allocation(fc, planner="expected_value", n_vehicles=-1)
+
+
+def test_the_served_planners_plan_on_their_cost(net) -> None:  # type: ignore[no-untyped-def]
+    fc = forecast(net, busy_beliefs(net), horizon=300.0, with_cdf=False)
+    hail = hail_model(net)
+    grid = posterior_grid(fc.alpha, fc.beta, fc.a, fc.b)
+    want = served_cost(grid, 3, horizon=300.0, model=hail)
+    for planner in ("served", "pooled_served"):
+        plan = plan_allocation(fc, planner=planner, n_vehicles=3, hail=hail)  # type: ignore[arg-type]
+        np.testing.assert_array_equal(plan.cost, want)
+        assert plan.objective == pytest.approx(brute_force(plan.cost, 3))
+        assert plan.vehicles[4] >= 1
+    finer = plan_allocation(fc, planner="served", n_vehicles=3, hail=hail, points=32)
+    assert finer.cost.shape == want.shape and not np.array_equal(finer.cost, want)
+
+
+def test_thompson_plans_served_hails_on_one_draw(net) -> None:  # type: ignore[no-untyped-def]
+    # Flat beliefs: every node is as likely to be drawn busiest.
+    fc = forecast(net, Beliefs.initial(net.n_links, net.n_nodes), horizon=300.0, with_cdf=False)
+    hail = hail_model(net)
+    plans = []
+    for seed in range(6):
+        plan = plan_allocation(
+            fc, planner="thompson", n_vehicles=3, hail=hail, rng=np.random.default_rng(seed)
+        )
+        draws = np.random.default_rng(seed)
+        mu = draws.beta(fc.a, fc.b) * draws.gamma(fc.alpha, 1.0 / fc.beta)
+        cost = served_cost(RateGrid.known(mu), 3, horizon=300.0, model=hail)
+        np.testing.assert_array_equal(plan.cost, cost)
+        np.testing.assert_array_equal(plan.vehicles, allocate(cost, 3))
+        plans.append(tuple(plan.vehicles))
+    assert len(set(plans)) > 1  # the draws differ, and so do some plans
+    again = plan_allocation(
+        fc, planner="thompson", n_vehicles=3, hail=hail, rng=np.random.default_rng(0)
+    )
+    assert tuple(again.vehicles) == plans[0]
+
+
+def test_new_planners_need_their_arguments(net) -> None:  # type: ignore[no-untyped-def]
+    fc = forecast(net, busy_beliefs(net), horizon=300.0, with_cdf=False)
+    for planner in ("served", "pooled_served", "thompson"):
+        with pytest.raises(ValueError, match="hail"):
+            plan_allocation(fc, planner=planner, n_vehicles=2)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="rng"):
+        plan_allocation(fc, planner="thompson", n_vehicles=2, hail=hail_model(net))
+
+
+def test_planning_prior_pools_for_the_pooled_planners_only() -> None:
+    prior = Prior(0.0154, 60.0, 1.0, 1.0)
+    stats = {
+        "pedestrians": [40.0, 0.0],
+        "window_s": [300.0, 0.0],
+        "customers": [2.0, 0.0],
+        "non_customers": [30.0, 0.0],
+    }
+    for planner in PLANNERS:
+        got = planning_prior(planner, prior, **stats)
+        assert got == (pooled_prior(prior, **stats) if planner in POOLED_PLANNERS else prior)
+    assert {"pooled_expected_value", "pooled_served", "thompson"} == POOLED_PLANNERS
+    with pytest.raises(ValueError, match="planner"):
+        planning_prior("greedy", prior, **stats)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("planner", [p for p in PLANNERS if p != "oracle"])
+def test_plan_step_runs_every_planner(net, planner: str) -> None:  # type: ignore[no-untyped-def]
+    step = plan_step(
+        net,
+        busy_beliefs(net),
+        [0, 8, 2],
+        [True, True, True],
+        [-1, -1, -1],
+        planner=planner,  # type: ignore[arg-type]
+        rng=np.random.default_rng(0),
+    )
+    assert step.plan.planner == planner
+    assert int(step.plan.vehicles.sum()) <= 3
+    assert (step.forecast.cdf.shape[1] > 0) == (planner == "chance_constrained")
 
 
 def test_plan_step_orders_every_vehicle(net) -> None:  # type: ignore[no-untyped-def]

@@ -5,15 +5,19 @@ from __future__ import annotations
 import socket
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from app.engine import PLANNERS
 from sim_client import cli
 from sim_client.demo import demo
 from sim_client.run import run_episode
 from sim_client.scenarios import SCENARIOS, scenario
+from sim_client.transports.inprocess import InProcessTransport
+from sim_client.world import World
 
 
-@pytest.mark.parametrize("planner", ["cc", "ev", "sensing", "oracle"])
+@pytest.mark.parametrize("planner", ["cc", "ev", *PLANNERS])
 def test_an_episode_in_process_closes_its_books(planner: str) -> None:
     result = run_episode(planner=planner, until=900.0, seed=3)
     assert result.customers == result.served + result.walked
@@ -22,7 +26,7 @@ def test_an_episode_in_process_closes_its_books(planner: str) -> None:
     assert result.reports > 0
 
 
-@pytest.mark.parametrize("planner", ["cc", "sensing"])
+@pytest.mark.parametrize("planner", ["cc", "sensing", "pooled_served", "thompson"])
 def test_the_same_seed_gives_the_same_episode(planner: str) -> None:
     # Vehicle ids decide the order of assignment: they must not be random in process.
     a = run_episode(planner=planner, until=1800.0, seed=5).to_dict()
@@ -30,6 +34,24 @@ def test_the_same_seed_gives_the_same_episode(planner: str) -> None:
     c = run_episode(planner=planner, until=1800.0, seed=6).to_dict()
     assert a == b
     assert a != c
+
+
+def test_thompson_draws_come_from_the_planner_seed_alone() -> None:
+    sc = scenario("paper-campus")
+
+    def trace(planner_seed: int) -> list[object]:
+        world = World(sc, rng=np.random.default_rng(4))
+        transport = InProcessTransport(
+            sc.network_data,
+            planner="thompson",
+            settings={"planner_seed": planner_seed, "prior_link_alpha": 0.02},
+        )
+        world.run(transport, until=1200.0)
+        return world.trace
+
+    first = trace(1)
+    assert trace(1) == first
+    assert trace(2) != first
 
 
 def test_bad_arguments_are_named() -> None:

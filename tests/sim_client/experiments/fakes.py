@@ -15,7 +15,16 @@ from sim_client.experiments import EpisodeSpec
 __all__ = ["TIMES", "fake_episode", "fake_episode_cc_worst"]
 
 TIMES = [float(t) for t in range(0, 3601, 300)]
-_BASE = {"sensing": 0.30, "expected_value": 0.50, "chance_constrained": 0.52, "oracle": 0.80}
+_BASE = {
+    "sensing": 0.30,
+    "expected_value": 0.50,
+    "chance_constrained": 0.52,
+    "oracle": 0.80,
+    "served": 0.45,
+    "pooled_expected_value": 0.55,
+    "pooled_served": 0.62,
+    "thompson": 0.40,
+}
 
 
 def _episode(spec: EpisodeSpec, base: dict[str, float]) -> dict[str, Any]:
@@ -26,12 +35,14 @@ def _episode(spec: EpisodeSpec, base: dict[str, float]) -> dict[str, Any]:
     served = base[spec.planner] + bonus + noise
     t = np.asarray(TIMES)
     scale = {"sensing": 3.0, "expected_value": 1.5, "chance_constrained": 1.4, "oracle": 2.0}
-    mse = scale[spec.planner] / (1.0 + t / 600.0) + abs(noise)
+    mse = scale.get(spec.planner, 1.2) / (1.0 + t / 600.0) + abs(noise)
     waiting = {"sensing": 0.0, "oracle": 3.0}.get(spec.planner, 2.0)
     return {
         "waiting_vehicles": waiting,
         "waiting_first_horizon": 0.0,
         "waiting_at_customer_origins": float("nan") if waiting == 0.0 else 0.6 + noise,
+        "waiting_vehicle_min": 60.0 * waiting,
+        "exploring_vehicle_min": 60.0 * (5.0 - waiting),
         "served_fraction": served,
         "max_cost": 100.0 * (1.0 - served),
         "customers": 60,

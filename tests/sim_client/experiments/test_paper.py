@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,7 @@ import pytest
 from sim_client.experiments import (
     ETAS,
     EXPERIMENTS,
+    OUR_PLANNERS,
     EpisodeSpec,
     PaperConfig,
     episode_specs,
@@ -31,17 +33,23 @@ def _run(seed: int = 3, runs: int = 4, **kwargs: Any) -> dict[str, Any]:
 
 def test_planners_of_a_run_share_the_world_seed() -> None:
     specs = episode_specs(PaperConfig(runs=3))
-    # 3 baselines + 6 etas for ride hailing; estimation's four are among them.
-    assert len(specs) == 9 * 3
+    # 3 baselines + 6 etas + our 4 for ride hailing; estimation's four are among them.
+    assert len(specs) == 13 * 3
     by_run: dict[int, set[tuple[int, ...]]] = {}
+    planner_seeds: dict[int, set[int]] = {}
     for s in specs:
         by_run.setdefault(s.run, set()).add(tuple(s.seed_sequence().generate_state(4)))
+        planner_seeds.setdefault(s.run, set()).add(s.planner_seed)
     assert all(len(seeds) == 1 for seeds in by_run.values())
     assert len({next(iter(v)) for v in by_run.values()}) == 3
+    assert all(len(seeds) == 1 for seeds in planner_seeds.values())
+    assert len({next(iter(v)) for v in planner_seeds.values()}) == 3
     kinds = {(s.planner, s.eta) for s in specs}
     assert kinds == {("sensing", None), ("expected_value", None), ("oracle", None)} | {
         ("chance_constrained", e) for e in ETAS
-    }
+    } | {(p, None) for p in OUR_PLANNERS}
+    assert OUR_PLANNERS == ("served", "pooled_expected_value", "pooled_served", "thompson")
+    assert len(episode_specs(PaperConfig(runs=3, planners=()))) == 9 * 3
 
 
 def test_routes_are_drawn_per_run_unless_fixed() -> None:
@@ -177,7 +185,13 @@ def test_aggregates_are_the_episode_statistics() -> None:
 
 def _no_diagnostics(spec: EpisodeSpec) -> dict[str, Any]:
     out = fake_episode(spec)
-    for key in ("waiting_vehicles", "waiting_first_horizon", "waiting_at_customer_origins"):
+    for key in (
+        "waiting_vehicles",
+        "waiting_first_horizon",
+        "waiting_at_customer_origins",
+        "waiting_vehicle_min",
+        "exploring_vehicle_min",
+    ):
         del out[key]
     return out
 
@@ -185,8 +199,35 @@ def _no_diagnostics(spec: EpisodeSpec) -> dict[str, Any]:
 def test_diagnostics_are_optional_and_skip_nan() -> None:
     config = PaperConfig(runs=3, experiments=("ride_hailing",))
     ride = run_paper(config, episode_fn=fake_episode)["ride_hailing"]
-    assert ride["oracle"]["waiting_vehicles"] == {"mean": 3.0, "std": 0.0, "n": 3}
-    assert ride["sensing"]["waiting_at_customer_origins"] == {"mean": None, "std": None, "n": 0}
+    assert ride["oracle"]["waiting_vehicles"] == {
+        "mean": 3.0,
+        "std": 0.0,
+        "n": 3,
+        "runs": [3.0, 3.0, 3.0],
+    }
+    nan = ride["sensing"]["waiting_at_customer_origins"]
+    assert (nan["mean"], nan["std"], nan["n"]) == (None, None, 0)
+    assert nan["runs"] == [None, None, None]
+
+
+def test_every_planner_keeps_its_runs_in_run_order_and_is_paired() -> None:
+    config = PaperConfig(runs=5, seed=4, experiments=("ride_hailing",), etas=(0.5, 0.9))
+    specs = episode_specs(config)
+    res = run_paper(config, episode_fn=fake_episode)
+    ride, planners = res["ride_hailing"], res["comparisons"]["planners"]
+    for p in ("sensing", "expected_value", "oracle", *OUR_PLANNERS):
+        want = [fake_episode(s)["served_fraction"] for s in specs if s.planner == p]
+        assert ride[p]["served_fraction"]["runs"] == want
+        ev = ride["expected_value"]["served_fraction"]["runs"]
+        cc = ride["chance_constrained"]["0.9"]["served_fraction"]["runs"]
+        for key, ref in (("vs_expected_value", ev), ("vs_chance_constrained", cc)):
+            d = np.subtract(want, ref)
+            got = planners[p][key]
+            assert got["diff_mean"] == pytest.approx(d.mean())
+            assert got["diff_se"] == pytest.approx(d.std(ddof=1) / math.sqrt(5))
+    cc9 = [fake_episode(s)["served_fraction"] for s in specs if s.eta == 0.9]
+    assert ride["chance_constrained"]["0.9"]["served_fraction"]["runs"] == cc9
+    assert "chance_constrained" not in planners
     bare = run_paper(config, episode_fn=_no_diagnostics)["ride_hailing"]
     assert set(bare["oracle"]) == {"served_fraction", "max_cost"}
 
