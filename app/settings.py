@@ -8,7 +8,7 @@ from typing import Literal
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-__all__ = ["Settings"]
+__all__ = ["DEFAULT_PLANNER", "PlannerName", "Settings"]
 
 PlannerName = Literal[
     "chance_constrained",
@@ -21,6 +21,10 @@ PlannerName = Literal[
 ]
 
 
+DEFAULT_PLANNER: PlannerName = "pooled_served"
+"""The service's planner unless ``HAILFLEET_PLANNER`` says otherwise (and the simulator's)."""
+
+
 class Settings(BaseSettings):
     """Every knob of the service, read from ``HAILFLEET_*`` environment variables."""
 
@@ -29,7 +33,12 @@ class Settings(BaseSettings):
     database_url: str = "sqlite:///./hailfleet.db"
     admin_token: SecretStr = Field(default_factory=lambda: SecretStr(secrets.token_urlsafe(24)))
     open_reads: bool = True
-    planner: PlannerName = "chance_constrained"
+    planner: PlannerName = Field(
+        DEFAULT_PLANNER,
+        description="how many shuttles wait where: the paper's chance_constrained, "
+        "expected_value or sensing, or ours; the default serves the most hails in "
+        "docs/experiments/planners",
+    )
     eta: float = Field(0.9, gt=0.0, lt=1.0)
     customer_wait_s: float = Field(
         30.0,

@@ -3,7 +3,7 @@
 Figures, each printed with its target and its ratio to it:
 
 * one simulated hour of paper-campus in process (:class:`InProcessTransport`), per planner
-  (sensing, expected value, chance-constrained at eta 0.9, oracle): the best of
+  (every planner of :data:`app.engine.PLANNERS`, chance-constrained at eta 0.9): the best of
   ``--repeats`` episodes, each timed from building the world and the transport to its result
   (target: <= 0.5 s);
 * ``hailfleet-sim experiment paper --runs 100`` on ``--jobs`` processes (target: <= 10 min).
@@ -41,13 +41,13 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # tests.e2e.server: the shared `hailfleet serve` helper
 
+from app.engine import PLANNERS  # noqa: E402
 from sim_client.options import DispatchOptions  # noqa: E402
 from sim_client.transports.http import HttpTransport  # noqa: E402
 from sim_client.transports.inprocess import InProcessTransport  # noqa: E402
 from sim_client.world import EpisodeResult, Scenario, World, paper_campus_scenario  # noqa: E402
 from tests.e2e.server import Server  # noqa: E402
 
-PLANNERS = ("sensing", "expected_value", "chance_constrained", "oracle")
 IN_PROCESS_TARGET_S = 0.5
 PAPER_TARGET_S = 600.0
 PAPER_FULL_RUNS = 100

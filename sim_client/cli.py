@@ -13,6 +13,7 @@ import numpy as np
 
 from app.cli import run
 from app.engine import PLANNERS, random_city_network
+from app.settings import DEFAULT_PLANNER
 from sim_client.experiments.paper import add_subcommand as add_experiment_subcommand
 from sim_client.options import DispatchOptions, add_arguments
 
@@ -126,7 +127,7 @@ def _parser() -> argparse.ArgumentParser:
     run_ = sub.add_parser("run", help="one simulated episode, in process or against --url")
     run_.add_argument("--url", default=None, help="a running hailfleet serve (default: in process)")
     run_.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper-campus")
-    run_.add_argument("--planner", choices=sorted(PLANNER_ALIASES), default="cc")
+    run_.add_argument("--planner", choices=sorted(PLANNER_ALIASES), default=DEFAULT_PLANNER)
     run_.add_argument("--seed", type=int, default=0, help="seeds the world")
     run_.add_argument("--scenario-seed", type=int, default=2017, help="seeds the routes")
     run_.add_argument("--speed", type=float, default=None, help="x real time (default: max)")
@@ -151,7 +152,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--planner",
         choices=[p for p in PLANNERS if p != "oracle"],
-        default="chance_constrained",
+        default=DEFAULT_PLANNER,
     )
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--once", action="store_true", help="stop after the episode")

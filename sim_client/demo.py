@@ -18,6 +18,7 @@ from pathlib import Path
 
 import httpx
 
+from app.settings import DEFAULT_PLANNER
 from sim_client.options import DispatchOptions
 from sim_client.run import run_episode
 
@@ -43,7 +44,7 @@ def demo(
     port: int = 8000,
     speed: float = 10.0,
     scenario: str = "paper-campus",
-    planner: str = "chance_constrained",
+    planner: str = DEFAULT_PLANNER,
     seed: int = 0,
     directory: str | Path = ".demo",
     stay: bool = True,

@@ -16,6 +16,7 @@ import httpx
 import numpy as np
 
 from app.engine import PLANNERS, Prior
+from app.settings import DEFAULT_PLANNER
 from sim_client.options import DispatchOptions
 from sim_client.realtime import run_paced
 from sim_client.scenarios import scenario as make_scenario
@@ -45,7 +46,7 @@ def load_network(url: str, admin_token: str, data: Mapping[str, Any], *, name: s
 def run_episode(
     *,
     scenario: str = "paper-campus",
-    planner: str = "chance_constrained",
+    planner: str = DEFAULT_PLANNER,
     options: DispatchOptions | None = None,
     seed: int = 0,
     scenario_seed: int = 2017,
@@ -62,8 +63,8 @@ def run_episode(
     ----------
     scenario : str, default "paper-campus"
         A name of :data:`sim_client.scenarios.SCENARIOS`.
-    planner : str, default "chance_constrained"
-        In process: the planner ("cc", "ev", "sensing", "oracle" or the full names).  Over
+    planner : str, default :data:`app.settings.DEFAULT_PLANNER`
+        In process: the planner (any of :data:`app.engine.PLANNERS`, or "cc", "ev").  Over
         HTTP the service's own planner is used; a different one here is an error.
     options : DispatchOptions, optional
         Eta, the prior and the sensors (defaults: eta 0.9, the exploring prior, the paper's

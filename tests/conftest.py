@@ -85,8 +85,11 @@ def sqlite_url(tmp_path: Path) -> Iterator[str]:
 def make_settings(url: str, **overrides: object) -> Settings:
     """Test settings.  Unless overridden, the link prior is the flat ``Gamma(1, 60 s)`` (every
     node looks busy, so vehicles are told to wait from their first report, which most service
-    tests need); the service's exploring default has tests of its own."""
+    tests need) and the planner the paper's chance-constrained one, whose plans the service
+    tests spell out; the service's exploring prior and default planner have tests of their
+    own."""
     overrides.setdefault("prior_link_alpha", 1.0)
+    overrides.setdefault("planner", "chance_constrained")
     return Settings(database_url=url, admin_token=ADMIN, **overrides)  # type: ignore[arg-type]
 
 

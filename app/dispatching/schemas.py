@@ -57,8 +57,8 @@ class PlanPublic(BaseModel):
     pooled_prior: PriorPublic | None = Field(
         None,
         description="for the pooled planners (pooled_expected_value, pooled_served, thompson): "
-        "the configured prior re-centred on the network's pooled demand, which they plan with "
-        "and the posteriors are read under; null otherwise",
+        "the configured prior re-centred on the network's pooled demand as of this read, which "
+        "they plan with and the posteriors are read under; null otherwise",
     )
 
 

@@ -251,3 +251,18 @@ def test_a_pooled_planner_plans_and_reads_under_the_pooled_prior(database_url: s
 
 def test_the_paper_planners_report_no_pooled_prior(client: TestClient) -> None:
     assert client.get("/v1/plan").json()["pooled_prior"] is None
+
+
+def test_the_default_planner_is_pooled_served(database_url: str) -> None:
+    from app.main import create_app
+    from app.settings import DEFAULT_PLANNER, Settings
+    from tests.conftest import ADMIN
+
+    assert DEFAULT_PLANNER == "pooled_served"
+    settings = Settings(database_url=database_url, admin_token=ADMIN)
+    assert settings.planner == "pooled_served"
+    with TestClient(create_app(settings)) as c:
+        plan = c.get("/v1/plan").json()
+        assert plan["planner"] == "pooled_served"
+        # Nothing observed yet: the pooled prior is the configured one.
+        assert plan["pooled_prior"] == plan["prior"]
