@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from app.engine import random_city_network
+from app.settings import DEFAULT_PLANNER
 from tests.e2e.server import Server
 
 CHROMIUM = "/usr/bin/chromium"
@@ -151,7 +152,7 @@ def test_the_page_loads_cleanly_and_draws_every_node_and_link(
     assert sorted(drawn_links) == sorted(link["id"] for link in net["links"])
     assert sorted(drawn_nodes) == sorted(node["id"] for node in net["nodes"])
     p.wait_for_selector("#status[data-state='live']")
-    assert p.text_content("#plan") and "chance_constrained" in p.text_content("#plan")
+    assert p.text_content("#plan") and DEFAULT_PLANNER in p.text_content("#plan")
     assert p.locator("#node-table tbody tr").count() == len(net["nodes"])
     shot = tmp_path / "dashboard.png"
     p.screenshot(path=str(shot))
