@@ -16,19 +16,11 @@ from sim_client.transports.inprocess import InProcessTransport
 from sim_client.world import EpisodeResult, World, paper_campus_scenario
 from sim_client.world._world import _vehicle_seconds
 from tests.sim_client.world.fakes import ScriptedTransport
+from tests.sim_client.world.test_world import SURPRISES
 
 SCENARIO = paper_campus_scenario()
 ORIGINS = [r.origin for r in SCENARIO.routes if r.customer_fraction > 0]
 ACTIVITIES = ("waiting", "exploring", "serving", "idle")
-SURPRISES = {
-    1: {
-        1: {"kind": "route", "route": ["n00->n01", "n01->n02"]},
-        2: {"kind": "serve"},
-        3: {"kind": "idle"},
-        4: {"kind": "wait", "node": "n32"},
-    },
-    2: {0: {"kind": "route", "route": []}},
-}
 REL = 1e-12
 
 Json = dict[str, Any]
