@@ -54,6 +54,7 @@ __all__ = [
     "derived_prior",
     "fit_plan",
     "hail_of",
+    "planner_prior",
     "planning_beliefs",
     "prior_of",
     "replan_due",
@@ -92,12 +93,10 @@ def hail_of(net: Network, wait_s: float) -> HailModel:
     return hail_model(net, wait_s=wait_s)
 
 
-def planning_beliefs(
-    settings: Settings, planner: Planner, net: Network, stats: Stats
-) -> tuple[Prior, Beliefs]:
-    """The prior `planner` plans with on `net` (:func:`app.engine.planning_prior` of
-    :func:`prior_of`: pooled for the pooled planners) and the posteriors under it."""
-    prior = planning_prior(
+def planner_prior(settings: Settings, planner: Planner, net: Network, stats: Stats) -> Prior:
+    """The prior `planner` plans with on `net`: :func:`app.engine.planning_prior` of
+    :func:`prior_of` (pooled for the pooled planners)."""
+    return planning_prior(
         planner,
         prior_of(settings, net),
         pedestrians=stats.pedestrians,
@@ -105,7 +104,11 @@ def planning_beliefs(
         customers=stats.customers,
         non_customers=stats.non_customers,
     )
-    return prior, beliefs_of(prior, stats)
+
+
+def planning_beliefs(settings: Settings, planner: Planner, net: Network, stats: Stats) -> Beliefs:
+    """The posteriors `planner` plans with: the statistics under :func:`planner_prior`."""
+    return beliefs_of(planner_prior(settings, planner, net, stats), stats)
 
 
 def beliefs_of(prior: Prior, stats: Stats) -> Beliefs:
@@ -264,7 +267,7 @@ class Dispatcher:
             by_id = self.true_counts(horizon)
             true_counts = np.array([by_id.get(n, 0) for n in net.node_ids], dtype=np.float64)
         with self.stores.write() as store:
-            _, beliefs = planning_beliefs(s, self.planner, net, store.stats(network_id, net))
+            beliefs = planning_beliefs(s, self.planner, net, store.stats(network_id, net))
             n_free = store.free_placed_count()
             n_placed = store.placed_count()
             chance = self.planner == "chance_constrained"
@@ -411,7 +414,7 @@ class Dispatcher:
                 if state.assigned_revision != state.fleet_revision or (
                     state.assigned_horizon != horizon
                 ):
-                    _, beliefs = planning_beliefs(
+                    beliefs = planning_beliefs(
                         self.ctx.settings, self.planner, net, store.stats(network_id, net)
                     )
                     vehicles = np.array(plan.vehicles, dtype=np.int64)
@@ -466,7 +469,7 @@ class Dispatcher:
         if self.planner in POOLED_PLANNERS:
             with self.stores.read() as store:
                 stats = store.stats(network_id, net)
-            prior, _ = planning_beliefs(self.ctx.settings, self.planner, net, stats)
+            prior = planner_prior(self.ctx.settings, self.planner, net, stats)
             pooled = PriorPublic(**asdict(prior))
         counts = plan.vehicles
         return PlanPublic(
@@ -487,7 +490,7 @@ class Dispatcher:
     def _beliefs(self, store: Store) -> tuple[Network, Stats, Beliefs]:
         network_id, net = store.current_network()
         stats = store.stats(network_id, net)
-        return net, stats, planning_beliefs(self.ctx.settings, self.planner, net, stats)[1]
+        return net, stats, planning_beliefs(self.ctx.settings, self.planner, net, stats)
 
     def link_posteriors(self, store: Store) -> list[LinkPosteriorPublic]:
         net, stats, bel = self._beliefs(store)

@@ -234,9 +234,7 @@ def _planners(results: Mapping[str, Any], lines: list[str]) -> None:
     for name, r, paired in rows:
         vs_ev, vs_cc = (
             "reference"
-            if paired is None
-            or paired[key] is None
-            or (name, key) == (_NAMES["expected_value"], "vs_expected_value")
+            if paired[key] is None or (name, key) == (_NAMES["expected_value"], "vs_expected_value")
             else f"{_pct(paired[key]['relative'])}, {_noise(paired[key])}"
             for key in ("vs_expected_value", "vs_chance_constrained")
         )
