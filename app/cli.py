@@ -190,7 +190,13 @@ def _db(args: argparse.Namespace) -> int:
             conn = session.connection(execution_options={"isolation_level": "REPEATABLE READ"})
             if not args.check:
                 conn.exec_driver_sql("LOCK TABLE batches IN SHARE MODE")
-        result = rebuild(session, settings.horizon_s, settings.route_links, fix=not args.check)
+        result = rebuild(
+            session,
+            settings.horizon_s,
+            settings.route_links,
+            fix=not args.check,
+            half_life_s=settings.half_life_s,
+        )
     engine.dispose()
     for line in result.differences:
         print(line)

@@ -18,11 +18,12 @@ from app.dashboard.endpoints import router as dashboard_router
 from app.db import create_db_engine, create_session_factory
 from app.dispatching.endpoints import router as dispatch_router
 from app.errors import install_error_handlers
-from app.models import NetworkRecord
+from app.models import NetworkRecord, ServiceState
 from app.network.endpoints import router as network_router
 from app.network.service import load_network
 from app.observability import BodyLimitMiddleware, MetricsMiddleware
 from app.observations.endpoints import router as observations_router
+from app.observations.rebuild import resum_forgetting
 from app.runtime import Runtime
 from app.scenarios import paper_campus_network_data
 from app.settings import Settings
@@ -42,6 +43,24 @@ def _load_default_network(runtime: Runtime) -> None:
             log.info("loaded the default paper-campus network")
 
 
+def _sync_forgetting(runtime: Runtime) -> None:
+    """Sum the forgetting sums again if they were kept for another half-life (or none)."""
+    s = runtime.settings
+    with runtime.session_factory.begin() as session:
+        # Locked: replicas starting together take turns, and the later finds the work done.
+        stored = session.scalars(
+            select(ServiceState.half_life_s).where(ServiceState.id == 1).with_for_update()
+        ).one()
+        if stored != s.half_life_s:
+            batches = resum_forgetting(session, s.horizon_s, s.route_links, s.half_life_s)
+            log.info(
+                "forgetting sums resummed from %d logged batches for half-life %s (were %s)",
+                batches,
+                s.half_life_s,
+                stored,
+            )
+
+
 def create_app(settings: Settings | None = None, *, migrate_on_start: bool = True) -> FastAPI:
     """The FastAPI application for `settings` (read from the environment when omitted)."""
     settings = settings or Settings()
@@ -57,6 +76,7 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
         if migrate_on_start:
             migrate.upgrade(settings.database_url)
         _load_default_network(runtime)
+        _sync_forgetting(runtime)
         # Everything built so far lives as long as the process: out of the cyclic collector's
         # reach, a full collection no longer walks it (it took ~100 ms, a latency spike
         # every few seconds under load).

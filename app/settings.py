@@ -53,6 +53,13 @@ class Settings(BaseSettings):
         "so that every replica and every replay draws the same plan",
     )
     horizon_s: float = Field(300.0, gt=0.0)
+    half_life_s: float | None = Field(
+        None,
+        gt=0.0,
+        description="forgetting: an observation weighs 2^-(age / half_life_s) at the service's "
+        "clock, so that posteriors follow demand that changes through the day; unset or 'off': "
+        "never forget (the paper)",
+    )
     max_batch_items: int = Field(1000, ge=1)
     max_body_bytes: int = Field(2_000_000, ge=1024)
     group_commit_max: int = Field(
@@ -75,6 +82,13 @@ class Settings(BaseSettings):
     prior_fraction_b: float = Field(1.0, gt=0.0)
     network_seed: int = 2017
     log_level: str = "INFO"
+
+    @field_validator("half_life_s", mode="before")
+    @classmethod
+    def _off(cls, value: object) -> object:
+        if isinstance(value, str) and value.strip().lower() in ("", "off", "none"):
+            return None
+        return value
 
     @field_validator("database_url")
     @classmethod

@@ -20,7 +20,7 @@ from app.models import Base, ServiceState
 from tests.conftest import PG_ENV, _admin_exec
 
 TABLES = set(Base.metadata.tables)
-HEAD = "0003"
+HEAD = "0004"
 
 
 @pytest.fixture(params=["sqlite", "postgres"])

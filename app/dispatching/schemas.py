@@ -60,6 +60,11 @@ class PlanPublic(BaseModel):
         "the configured prior re-centred on the network's pooled demand as of this read, which "
         "they plan with and the posteriors are read under; null otherwise",
     )
+    half_life_s: float | None = Field(
+        None,
+        description="the forgetting in force (HAILFLEET_HALF_LIFE_S): an observation weighs "
+        "2^-(age / half_life_s) in every posterior; null: never forgotten (the paper)",
+    )
 
 
 class LinkPosteriorPublic(BaseModel):
@@ -68,8 +73,13 @@ class LinkPosteriorPublic(BaseModel):
     beta: float = Field(description="seconds")
     mean: float = Field(description="pedestrians per second")
     variance: float
-    pedestrians: int
-    observed_s: float
+    pedestrians: float = Field(
+        description="pedestrians counted (weighted by age when forgetting is on)"
+    )
+    observed_s: float = Field(description="seconds observed (weighted likewise)")
+    last_count_time: float | None = Field(
+        None, description="event time of the newest count on the link; null: never counted"
+    )
 
 
 class NodePosteriorPublic(BaseModel):
@@ -82,8 +92,16 @@ class NodePosteriorPublic(BaseModel):
     b: float
     fraction_mean: float
     expected_customers: float = Field(description="over one horizon")
-    customers: int
-    non_customers: int
+    customers: float = Field(description="picked up (weighted by age when forgetting is on)")
+    non_customers: float = Field(description="seen at the node (weighted likewise)")
+    evidence_time: float | None = Field(
+        None,
+        description="event time of the node's newest evidence: a count on one of its outgoing "
+        "links or a node observation; null: none yet",
+    )
+    evidence_age_s: float | None = Field(
+        None, description="the service clock less evidence_time; null: no evidence yet"
+    )
 
 
 class ForecastPublic(BaseModel):
@@ -91,6 +109,12 @@ class ForecastPublic(BaseModel):
     horizon_s: float
     pmf: list[float]
     cdf: list[float]
+    evidence_age_s: float | None = Field(
+        None,
+        description="how old the node's newest evidence is (see NodePosteriorPublic); null: "
+        "the forecast is the prior's",
+    )
+    half_life_s: float | None = Field(None, description="the forgetting in force, as in the plan")
 
 
 class CounterPublic(BaseModel):

@@ -45,13 +45,16 @@ from app.engine import (
     planning_prior,
 )
 from app.errors import Invalid, NotFound
+from app.observations.forgetting import forgetting_of
 from app.settings import Settings
 from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
 
 __all__ = [
     "Dispatcher",
     "beliefs_of",
+    "current_stats",
     "derived_prior",
+    "evidence_times",
     "fit_plan",
     "hail_of",
     "planner_prior",
@@ -91,6 +94,25 @@ def prior_of(settings: Settings, net: Network) -> Prior:
 def hail_of(net: Network, wait_s: float) -> HailModel:
     """:func:`app.engine.hail_model` of `net`, memoised like :func:`derived_prior`."""
     return hail_model(net, wait_s=wait_s)
+
+
+def current_stats(settings: Settings, store: Store, network_id: int, net: Network) -> Stats:
+    """The statistics the service plans and reads posteriors with: the exact counts, or with
+    a half-life (``HAILFLEET_HALF_LIFE_S``) weighted by age at the service's clock."""
+    forgetting = forgetting_of(settings.half_life_s)
+    if forgetting is None:
+        return store.stats(network_id, net)
+    return store.stats(network_id, net, forgetting=forgetting, at=store.state().clock)
+
+
+def evidence_times(net: Network, stats: Stats) -> npt.NDArray[np.float64]:
+    """Event time of each node's newest evidence (NaN: none): the latest of its node windows
+    and of the counts on its outgoing links, which are what its posterior learns from."""
+    out = stats.node_last_s.astype(np.float64, copy=True)
+    links = stats.link_last_s
+    seen = ~np.isnan(links)
+    np.fmax.at(out, net.link_origin[seen], links[seen])
+    return out
 
 
 def planner_prior(settings: Settings, planner: Planner, net: Network, stats: Stats) -> Prior:
@@ -267,7 +289,9 @@ class Dispatcher:
             by_id = self.true_counts(horizon)
             true_counts = np.array([by_id.get(n, 0) for n in net.node_ids], dtype=np.float64)
         with self.stores.write() as store:
-            beliefs = planning_beliefs(s, self.planner, net, store.stats(network_id, net))
+            beliefs = planning_beliefs(
+                s, self.planner, net, current_stats(s, store, network_id, net)
+            )
             n_free = store.free_placed_count()
             n_placed = store.placed_count()
             chance = self.planner == "chance_constrained"
@@ -414,8 +438,12 @@ class Dispatcher:
                 if state.assigned_revision != state.fleet_revision or (
                     state.assigned_horizon != horizon
                 ):
+                    settings = self.ctx.settings
                     beliefs = planning_beliefs(
-                        self.ctx.settings, self.planner, net, store.stats(network_id, net)
+                        settings,
+                        self.planner,
+                        net,
+                        current_stats(settings, store, network_id, net),
                     )
                     vehicles = np.array(plan.vehicles, dtype=np.int64)
                     self._assign(store, net, beliefs, vehicles, horizon)
@@ -468,7 +496,7 @@ class Dispatcher:
         pooled = None
         if self.planner in POOLED_PLANNERS:
             with self.stores.read() as store:
-                stats = store.stats(network_id, net)
+                stats = current_stats(self.ctx.settings, store, network_id, net)
             prior = planner_prior(self.ctx.settings, self.planner, net, stats)
             pooled = PriorPublic(**asdict(prior))
         counts = plan.vehicles
@@ -483,13 +511,14 @@ class Dispatcher:
             compute_ms=plan.compute_ms,
             prior=PriorPublic(**asdict(prior_of(self.ctx.settings, net))),
             pooled_prior=pooled,
+            half_life_s=self.ctx.settings.half_life_s,
         )
 
     # -- posterior reads -----------------------------------------------------------------
 
     def _beliefs(self, store: Store) -> tuple[Network, Stats, Beliefs]:
         network_id, net = store.current_network()
-        stats = store.stats(network_id, net)
+        stats = current_stats(self.ctx.settings, store, network_id, net)
         return net, stats, planning_beliefs(self.ctx.settings, self.planner, net, stats)
 
     def link_posteriors(self, store: Store) -> list[LinkPosteriorPublic]:
@@ -502,8 +531,9 @@ class Dispatcher:
                 beta=float(bel.link_beta[i]),
                 mean=float(mean[i]),
                 variance=float(var[i]),
-                pedestrians=int(stats.pedestrians[i]),
+                pedestrians=float(stats.pedestrians[i]),
                 observed_s=float(stats.window_s[i]),
+                last_count_time=_time_or_none(stats.link_last_s[i]),
             )
             for i in range(net.n_links)
         ]
@@ -514,6 +544,8 @@ class Dispatcher:
         mean, var = gamma_mean_var(alpha, beta)
         a, b = bel.node_a, bel.node_b
         frac = a / (a + b)
+        seen = evidence_times(net, stats)
+        clock = store.state().clock
         return [
             NodePosteriorPublic(
                 node=net.node_ids[i],
@@ -525,14 +557,16 @@ class Dispatcher:
                 b=float(b[i]),
                 fraction_mean=float(frac[i]),
                 expected_customers=float(frac[i] * mean[i] * self.horizon_s),
-                customers=int(stats.customers[i]),
-                non_customers=int(stats.non_customers[i]),
+                customers=float(stats.customers[i]),
+                non_customers=float(stats.non_customers[i]),
+                evidence_time=_time_or_none(seen[i]),
+                evidence_age_s=_time_or_none(clock - seen[i]),
             )
             for i in range(net.n_nodes)
         ]
 
     def forecast(self, store: Store, node_id: str, max_count: int) -> ForecastPublic:
-        net, _, bel = self._beliefs(store)
+        net, stats, bel = self._beliefs(store)
         try:
             n = net.node_index(node_id)
         except ValueError:
@@ -546,4 +580,10 @@ class Dispatcher:
             horizon_s=self.horizon_s,
             pmf=arrival_pmf(*args).tolist(),
             cdf=arrival_cdf(*args).tolist(),
+            evidence_age_s=_time_or_none(store.state().clock - evidence_times(net, stats)[n]),
+            half_life_s=self.ctx.settings.half_life_s,
         )
+
+
+def _time_or_none(value: float) -> float | None:
+    return None if math.isnan(value) else float(value)

@@ -28,6 +28,7 @@ __all__ = [
     "Assignment",
     "Base",
     "Batch",
+    "ForgettingSum",
     "HailCount",
     "LinkStat",
     "NetworkRecord",
@@ -64,6 +65,8 @@ class LinkStat(Base):
     link_index: Mapped[int] = mapped_column(Integer, primary_key=True)
     pedestrians: Mapped[int] = mapped_column(BigInteger, default=0)
     window_us: Mapped[int] = mapped_column(BigInteger, default=0)
+    # The latest event time (us) of a count on the link, -1 before any: the age of its evidence.
+    last_us: Mapped[int] = mapped_column(BigInteger, default=-1, server_default="-1")
 
 
 class NodeStat(Base):
@@ -82,6 +85,23 @@ class NodeStat(Base):
     customers: Mapped[int] = mapped_column(BigInteger, default=0)
     non_customers: Mapped[int] = mapped_column(BigInteger, default=0)
     observed_until_us: Mapped[int] = mapped_column(BigInteger, default=0, server_default="0")
+
+
+class ForgettingSum(Base):
+    """A statistic's observations of one epoch, weighted for forgetting, in fixed point.
+
+    Kept only while a half-life is set (``service_state.half_life_s``); the value is
+    ``hi * 2 ** 32 + lo`` (see :mod:`app.observations.forgetting`).
+    """
+
+    __tablename__ = "forgetting_sums"
+
+    network_id: Mapped[int] = mapped_column(ForeignKey("networks.id"), primary_key=True)
+    stat: Mapped[str] = mapped_column(String(16), primary_key=True)
+    item: Mapped[int] = mapped_column(Integer, primary_key=True)  # link or node index
+    epoch: Mapped[int] = mapped_column(BigInteger, primary_key=True)
+    hi: Mapped[int] = mapped_column(BigInteger, default=0)
+    lo: Mapped[int] = mapped_column(BigInteger, default=0)
 
 
 class HailCount(Base):
@@ -142,6 +162,8 @@ class ServiceState(Base):
     fleet_revision: Mapped[int] = mapped_column(BigInteger, default=0)
     assigned_revision: Mapped[int] = mapped_column(BigInteger, default=-1)
     assigned_horizon: Mapped[int] = mapped_column(BigInteger, default=-1)
+    # The half-life the forgetting sums were accumulated with (None: none are kept).
+    half_life_s: Mapped[float | None] = mapped_column(Float, nullable=True)
 
 
 class PlanRecord(Base):

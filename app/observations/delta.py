@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 from app.engine import Network
 from app.errors import Invalid
+from app.observations.forgetting import Forgetting, add_terms
 from app.observations.schemas import BatchCreate
 from app.observations.windows import NodeWindow, count_windows
 
@@ -42,6 +43,11 @@ class Delta:
     # Every link count's (time, position in the batch, link index): which link a vehicle drove
     # last, to tell when it has finished its route.
     link_times: list[tuple[float, int, int]] = field(default_factory=list)
+    # The latest link-count time (us) per link: how fresh each link's evidence is.
+    link_last_us: dict[int, int] = field(default_factory=dict)
+    # With forgetting: the fixed-point weighted increments, by (statistic, index, epoch)
+    # (app.observations.forgetting).  Node windows add theirs once counted.
+    decay: Counter[tuple[str, int, int]] = field(default_factory=Counter)
 
 
 # Field names of bad items are only formatted when an item is bad: the valid path of a large
@@ -72,8 +78,14 @@ def _time(value: float, event_time: float, part: str, i: int | None) -> None:
         )
 
 
-def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
-    """The statistics increments of `batch` on `net`, or `Invalid` naming the bad field."""
+def resolve(
+    batch: BatchCreate, net: Network, horizon_s: float, forgetting: Forgetting | None = None
+) -> Delta:
+    """The statistics increments of `batch` on `net`, or `Invalid` naming the bad field.
+
+    With `forgetting`, also the weighted increments of its link counts and pickups (its node
+    windows' come with :func:`count_node_windows`).
+    """
     d = Delta()
     event_time = batch.event_time
     # The two large parts, link counts and node observations, are resolved in plain loops
@@ -97,6 +109,22 @@ def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
         link_times.append((time, i, link))
     d.link_pedestrians.update(pedestrians)
     d.link_window_us.update(window_us)
+    last = d.link_last_us
+    for time, _, link in link_times:
+        us = round(time * 1e6)
+        if us > last.get(link, -1):
+            last[link] = us
+    if forgetting is not None and batch.link_counts:
+        items = [(link, lc) for (_, _, link), lc in zip(link_times, batch.link_counts, strict=True)]
+        add_terms(
+            d.decay, forgetting, "pedestrians", ((i, lc.pedestrians, lc.time) for i, lc in items)
+        )
+        add_terms(
+            d.decay,
+            forgetting,
+            "window_us",
+            ((i, round(lc.window_s * 1e6) or 1, lc.time) for i, lc in items),
+        )
     if batch.node_observations:
         node_index = net.node_index
         windows: list[NodeWindow] = []
@@ -124,6 +152,8 @@ def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
         _time(pu.time, event_time, "pickups", i)
         d.node_customers[node] += 1
         d.hails[(node, math.floor(pu.time / horizon_s))] += 1
+        if forgetting is not None:
+            add_terms(d.decay, forgetting, "customers", ((node, 1, pu.time),))
         events.append((pu.time, 0, node, "serving", None, None))
     for i, do in enumerate(batch.dropoffs):
         node = _node(net, do.node, "dropoffs", i)
@@ -146,13 +176,24 @@ def resolve(batch: BatchCreate, net: Network, horizon_s: float) -> Delta:
     return d
 
 
-def count_node_windows(delta: Delta, watermarks: Mapping[int, int]) -> None:
+def count_node_windows(
+    delta: Delta, watermarks: Mapping[int, int], forgetting: Forgetting | None = None
+) -> None:
     """Count the node windows of `delta` against the nodes' `watermarks` (0 if absent).
 
     Sets ``delta.node_non_customers`` (the clipped counts, zeros included) and
     ``delta.node_observed_until`` (the new watermarks) by
     :func:`app.observations.windows.count_windows`; ingest calls it with the stored
-    watermarks, the log replay with those of the batches replayed before.
+    watermarks, the log replay with those of the batches replayed before.  With `forgetting`,
+    what each window counted is weighed by the window's end into ``delta.decay``.
     """
-    counted, delta.node_observed_until = count_windows(delta.node_windows, watermarks)
+    each: list[int] | None = None if forgetting is None else []
+    counted, delta.node_observed_until = count_windows(delta.node_windows, watermarks, each=each)
     delta.node_non_customers = Counter(counted)
+    if forgetting is not None and each is not None:
+        add_terms(
+            delta.decay,
+            forgetting,
+            "non_customers",
+            ((w[0], n, w[2] / 1e6) for w, n in zip(delta.node_windows, each, strict=True)),
+        )

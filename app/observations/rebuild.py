@@ -2,7 +2,8 @@
 
 The log is replayed in its order (batch id), which is the order ingest applied the batches
 in: node windows are counted against the watermarks the batches before them left, so the
-node watermarks are compared too.
+node watermarks are compared too.  With a half-life the forgetting sums are integers
+(:mod:`app.observations.forgetting`), compared exactly like the counts.
 """
 
 from __future__ import annotations
@@ -11,15 +12,24 @@ import json
 from collections import Counter
 from dataclasses import dataclass, field
 
-from sqlalchemy import delete, select
+from sqlalchemy import delete, select, update
 from sqlalchemy.orm import Session
 
 from app.engine import Network
-from app.models import Batch, HailCount, LinkStat, NetworkRecord, NodeStat
+from app.models import (
+    Batch,
+    ForgettingSum,
+    HailCount,
+    LinkStat,
+    NetworkRecord,
+    NodeStat,
+    ServiceState,
+)
 from app.observations.delta import count_node_windows, resolve
+from app.observations.forgetting import Forgetting, forgetting_of, split
 from app.observations.schemas import read_logged
 
-__all__ = ["Rebuild", "rebuild"]
+__all__ = ["Rebuild", "rebuild", "resum_forgetting"]
 
 
 @dataclass
@@ -77,65 +87,178 @@ def _reconcile(
             )
 
 
-def rebuild(session: Session, horizon_s: float, route_links: int, *, fix: bool) -> Rebuild:
-    """Replay the log in order; report (and with `fix`, overwrite) differing statistics."""
+@dataclass
+class _Replay:
+    """What the log of one network implies."""
+
+    ped: Counter[int] = field(default_factory=Counter)
+    win: Counter[int] = field(default_factory=Counter)
+    cus: Counter[int] = field(default_factory=Counter)
+    non: Counter[int] = field(default_factory=Counter)
+    marks: dict[int, int] = field(default_factory=dict)  # node watermarks so far
+    link_last: dict[int, int] = field(default_factory=dict)
+    hails: Counter[tuple[int, int]] = field(default_factory=Counter)
+    decay: Counter[tuple[str, int, int]] = field(default_factory=Counter)
+    batches: int = 0
+
+
+def _replay(
+    session: Session, network_id: int, net: Network, horizon_s: float, forgetting: Forgetting | None
+) -> _Replay:
+    out = _Replay()
+    # In log order: the order ingest applied them in (node windows are counted against the
+    # watermarks of the batches before; see SqlStore.lock_node_windows).
+    for batch in session.scalars(
+        select(Batch).where(Batch.network_id == network_id).order_by(Batch.id)
+    ):
+        d = resolve(read_logged(batch.body), net, horizon_s, forgetting)
+        if d.node_windows:
+            count_node_windows(d, out.marks, forgetting)
+            out.marks.update(d.node_observed_until)
+        out.ped.update(d.link_pedestrians)
+        out.win.update(d.link_window_us)
+        out.cus.update(d.node_customers)
+        out.non.update(d.node_non_customers)
+        out.hails.update(d.hails)
+        out.decay.update(d.decay)
+        for i, last in d.link_last_us.items():
+            out.link_last[i] = max(out.link_last.get(i, -1), last)
+        out.batches += 1
+    return out
+
+
+def _stored_decay(session: Session, network_id: int) -> dict[tuple[str, int, int], int]:
+    rows = session.execute(
+        select(
+            ForgettingSum.stat,
+            ForgettingSum.item,
+            ForgettingSum.epoch,
+            ForgettingSum.hi,
+            ForgettingSum.lo,
+        ).where(ForgettingSum.network_id == network_id)
+    )
+    return {(st, i, e): (hi << 32) + lo for st, i, e, hi, lo in rows}
+
+
+def _write_decay(session: Session, network_id: int, decay: Counter[tuple[str, int, int]]) -> None:
+    session.execute(delete(ForgettingSum).where(ForgettingSum.network_id == network_id))
+    session.add_all(
+        ForgettingSum(
+            network_id=network_id, stat=st, item=i, epoch=e, hi=split(v)[0], lo=split(v)[1]
+        )
+        for (st, i, e), v in sorted(decay.items())
+        if v
+    )
+
+
+def _networks(session: Session, route_links: int) -> list[tuple[int, Network]]:
+    return [
+        (record.id, Network.from_dict(json.loads(record.data), route_links=route_links))
+        for record in session.scalars(select(NetworkRecord).order_by(NetworkRecord.id))
+    ]
+
+
+def _set_half_life(session: Session, half_life_s: float | None) -> None:
+    session.execute(
+        update(ServiceState).where(ServiceState.id == 1).values(half_life_s=half_life_s)
+    )
+
+
+def resum_forgetting(
+    session: Session, horizon_s: float, route_links: int, half_life_s: float | None
+) -> int:
+    """Sum the forgetting sums again from the log for `half_life_s` (none kept if None).
+
+    A service started with a half-life other than the one the stored sums hold calls it
+    first.  Returns the batches replayed.
+    """
+    forgetting = forgetting_of(half_life_s)
+    batches = 0
+    for network_id, net in _networks(session, route_links):
+        if forgetting is None:
+            session.execute(delete(ForgettingSum).where(ForgettingSum.network_id == network_id))
+            continue
+        replay = _replay(session, network_id, net, horizon_s, forgetting)
+        _write_decay(session, network_id, replay.decay)
+        batches += replay.batches
+    _set_half_life(session, half_life_s)
+    session.flush()
+    return batches
+
+
+def rebuild(
+    session: Session,
+    horizon_s: float,
+    route_links: int,
+    *,
+    fix: bool,
+    half_life_s: float | None = None,
+) -> Rebuild:
+    """Replay the log in order; report (and with `fix`, overwrite) differing statistics.
+
+    `half_life_s` is the service's setting: the forgetting sums are compared with those it
+    implies (none when None), and the half-life they were summed with with it.
+    """
     out = Rebuild()
-    for record in session.scalars(select(NetworkRecord).order_by(NetworkRecord.id)):
-        net = Network.from_dict(json.loads(record.data), route_links=route_links)
-        ped: Counter[int] = Counter()
-        win: Counter[int] = Counter()
-        cus: Counter[int] = Counter()
-        non: Counter[int] = Counter()
-        marks: dict[int, int] = {}  # the node watermarks as the log implies them so far
-        hails: Counter[tuple[int, int]] = Counter()
-        # In log order: the order ingest applied them in (node windows are counted against
-        # the watermarks of the batches before; see SqlStore.lock_node_windows).
-        for batch in session.scalars(
-            select(Batch).where(Batch.network_id == record.id).order_by(Batch.id)
-        ):
-            d = resolve(read_logged(batch.body), net, horizon_s)
-            if d.node_windows:
-                count_node_windows(d, marks)
-                marks.update(d.node_observed_until)
-            ped.update(d.link_pedestrians)
-            win.update(d.link_window_us)
-            cus.update(d.node_customers)
-            non.update(d.node_non_customers)
-            hails.update(d.hails)
-            out.batches += 1
+    forgetting = forgetting_of(half_life_s)
+    stored_half_life = session.scalars(
+        select(ServiceState.half_life_s).where(ServiceState.id == 1)
+    ).one()
+    if stored_half_life != half_life_s:
+        out.differences.append(
+            f"forgetting sums were kept for half-life {stored_half_life}, "
+            f"the setting is {half_life_s}"
+        )
+        if fix:
+            _set_half_life(session, half_life_s)
+    for network_id, net in _networks(session, route_links):
+        r = _replay(session, network_id, net, horizon_s, forgetting)
+        out.batches += r.batches
         _reconcile(
             session,
             out,
-            record.id,
+            network_id,
             LinkStat,
             "link",
             net.link_ids,
-            ("pedestrians", "window_us"),
-            {i: (ped[i], win[i]) for i in range(net.n_links)},
+            ("pedestrians", "window_us", "last_us"),
+            {i: (r.ped[i], r.win[i], r.link_last.get(i, -1)) for i in range(net.n_links)},
             fix=fix,
         )
         _reconcile(
             session,
             out,
-            record.id,
+            network_id,
             NodeStat,
             "node",
             net.node_ids,
             ("customers", "non_customers", "observed_until_us"),
-            {i: (cus[i], non[i], marks.get(i, 0)) for i in range(net.n_nodes)},
+            {i: (r.cus[i], r.non[i], r.marks.get(i, 0)) for i in range(net.n_nodes)},
             fix=fix,
         )
         stored = {
             (h.node_index, h.horizon): h.served
-            for h in session.scalars(select(HailCount).where(HailCount.network_id == record.id))
+            for h in session.scalars(select(HailCount).where(HailCount.network_id == network_id))
         }
-        if stored != dict(hails):
-            out.differences.append(f"network {record.id}: hail counters differ from the log")
+        if stored != dict(r.hails):
+            out.differences.append(f"network {network_id}: hail counters differ from the log")
             if fix:
-                session.execute(delete(HailCount).where(HailCount.network_id == record.id))
+                session.execute(delete(HailCount).where(HailCount.network_id == network_id))
                 session.add_all(
-                    HailCount(network_id=record.id, node_index=n, horizon=h, served=c)
-                    for (n, h), c in hails.items()
+                    HailCount(network_id=network_id, node_index=n, horizon=h, served=c)
+                    for (n, h), c in r.hails.items()
                 )
+        expected_decay = {k: v for k, v in r.decay.items() if v}
+        stored_decay = {k: v for k, v in _stored_decay(session, network_id).items() if v}
+        if stored_decay != expected_decay:
+            keys = sorted(stored_decay.keys() ^ expected_decay.keys()) or sorted(
+                k for k in expected_decay if stored_decay[k] != expected_decay[k]
+            )
+            out.differences.append(
+                f"network {network_id}: {len(keys)} forgetting sums differ from the log, "
+                f"first {keys[0]}"
+            )
+            if fix:
+                _write_decay(session, network_id, r.decay)
     session.flush()
     return out

@@ -10,6 +10,7 @@ import numpy.typing as npt
 from app.dispatching.routes import route_done
 from app.errors import Conflict, Invalid, TooLarge
 from app.observations.delta import Delta, count_node_windows, resolve
+from app.observations.forgetting import forgetting_of
 from app.observations.schemas import BatchAck, BatchCreate, read_logged
 from app.store import Context, OrderRow, Store, VehicleRow
 
@@ -88,11 +89,12 @@ def ingest(
             f"of the service clock {state.clock}",
             field="event_time",
         )
-    delta = resolve(batch, net, settings.horizon_s)
+    forgetting = forgetting_of(settings.half_life_s)
+    delta = resolve(batch, net, settings.horizon_s, forgetting)
     if delta.node_windows:
         # Every node the batch adds to (its pickups' too) is locked at once, in index order.
         nodes = sorted({w[0] for w in delta.node_windows} | delta.node_customers.keys())
-        count_node_windows(delta, store.node_watermarks(network_id, nodes))
+        count_node_windows(delta, store.node_watermarks(network_id, nodes), forgetting)
     store.add_stats(network_id, delta)
     changed = _apply_state(store, vehicle_id, delta, net.link_destination)
     clock = store.advance(batch.event_time, fleet_changed=changed)

@@ -76,7 +76,10 @@ def clip_window(
 
 
 def count_windows(
-    windows: Iterable[NodeWindow], watermarks: Mapping[int, int]
+    windows: Iterable[NodeWindow],
+    watermarks: Mapping[int, int],
+    *,
+    each: list[int] | None = None,
 ) -> tuple[dict[int, int], dict[int, int]]:
     """Count `windows`, in the order given, against the nodes' `watermarks`.
 
@@ -88,6 +91,9 @@ def count_windows(
         in the order of the log.
     watermarks
         The watermark of each node before these windows (a node not in it: 0).
+    each
+        If given, what each window counted is appended to it, in the order of `windows` (a
+        forgetting service weighs each by its own time).
 
     Returns
     -------
@@ -112,4 +118,6 @@ def count_windows(
         mark = marks[node] if node in marks else watermarks.get(node, 0)
         add, marks[node] = clip_window(n, start, end, mark)
         counted[node] = counted.get(node, 0) + add
+        if each is not None:
+            each.append(add)
     return counted, marks

@@ -9,9 +9,10 @@ tables in Python objects, for simulations that run the dispatcher in process.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections import defaultdict
+from collections.abc import Callable, Iterable, Sequence
 from contextlib import AbstractContextManager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -19,6 +20,7 @@ import numpy as np
 from app.engine import Network
 from app.observability import Metrics
 from app.observations.delta import Delta
+from app.observations.forgetting import Forgetting
 from app.settings import Settings
 
 __all__ = [
@@ -88,12 +90,53 @@ class StateRow:
 
 @dataclass(frozen=True, slots=True)
 class Stats:
-    """Sufficient statistics of every link and node of a network (window in seconds)."""
+    """Sufficient statistics of every link and node of a network (window in seconds).
+
+    ``link_last_s`` is the latest event time of a count on each link, ``node_last_s`` the
+    latest end of a node-observation window counted at each node (NaN: none yet).  Weighted
+    by :meth:`forgetting`, the four sums are floats; otherwise they are exact counts.
+    """
 
     pedestrians: np.ndarray
     window_s: np.ndarray
     customers: np.ndarray
     non_customers: np.ndarray
+    link_last_s: np.ndarray
+    node_last_s: np.ndarray
+
+    def forgetting(
+        self, forgetting: Forgetting, sums: Iterable[tuple[str, int, int, int]], *, at: float
+    ) -> Stats:
+        """These statistics weighted by age at clock `at`, from the stored forgetting sums.
+
+        Parameters
+        ----------
+        forgetting
+            The half-life the sums were accumulated with.
+        sums
+            ``(statistic, index, epoch, sum)`` rows (:mod:`app.observations.forgetting`);
+            a statistic of an index without rows weighs 0.
+        at
+            The service's clock.
+        """
+        by_key: defaultdict[tuple[str, int], list[tuple[int, int]]] = defaultdict(list)
+        for stat, index, epoch, value in sums:
+            by_key[(stat, index)].append((epoch, value))
+        out = {
+            "pedestrians": np.zeros_like(self.pedestrians),
+            "window_us": np.zeros_like(self.window_s),
+            "customers": np.zeros_like(self.customers),
+            "non_customers": np.zeros_like(self.non_customers),
+        }
+        for (stat, index), pairs in by_key.items():
+            out[stat][index] = forgetting.weighted(pairs, at=at)
+        return replace(
+            self,
+            pedestrians=out["pedestrians"],
+            window_s=out["window_us"] / 1e6,
+            customers=out["customers"],
+            non_customers=out["non_customers"],
+        )
 
 
 class Store(Protocol):
@@ -159,7 +202,21 @@ class Store(Protocol):
         """Move the clock to at least `event_time`, bump the revisions; returns the clock."""
         ...
 
-    def stats(self, network_id: int, net: Network) -> Stats: ...
+    def stats(
+        self,
+        network_id: int,
+        net: Network,
+        *,
+        forgetting: Forgetting | None = None,
+        at: float = 0.0,
+    ) -> Stats:
+        """The network's statistics: exact counts, or with `forgetting` weighted by age at
+        clock `at` (:meth:`Stats.forgetting`)."""
+        ...
+
+    def forgetting_half_life(self) -> float | None:
+        """The half-life the stored forgetting sums were accumulated with (None: none kept)."""
+        ...
 
     # -- vehicles
     def add_vehicle(self, vehicle_id: str, name: str, token_hash: str) -> None: ...

@@ -18,6 +18,7 @@ import numpy as np
 
 from app.engine import Network
 from app.observations.delta import Delta
+from app.observations.forgetting import Forgetting
 from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
 
 __all__ = ["MemoryStore", "MemoryStores"]
@@ -51,6 +52,9 @@ class _Tables:
     customers: Counter[int] = field(default_factory=Counter)
     non_customers: Counter[int] = field(default_factory=Counter)
     observed_until_us: dict[int, int] = field(default_factory=dict)
+    link_last_us: dict[int, int] = field(default_factory=dict)
+    decay: Counter[tuple[str, int, int]] = field(default_factory=Counter)
+    half_life_s: float | None = None
     hails: Counter[tuple[int, int]] = field(default_factory=Counter)
     vehicles: dict[str, VehicleRow] = field(default_factory=dict)
     positions: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -140,6 +144,8 @@ class MemoryStore:
             (t.customers, delta.node_customers),
             (t.non_customers, delta.node_non_customers),
             (t.observed_until_us, delta.node_observed_until),
+            (t.link_last_us, delta.link_last_us),
+            (t.decay, delta.decay),
             (t.hails, delta.hails),
         ):
             for key in d:
@@ -150,6 +156,9 @@ class MemoryStore:
         t.non_customers.update(delta.node_non_customers)
         for i, mark in delta.node_observed_until.items():
             t.observed_until_us[i] = max(t.observed_until_us.get(i, 0), mark)
+        for i, last in delta.link_last_us.items():
+            t.link_last_us[i] = max(t.link_last_us.get(i, -1), last)
+        t.decay.update(delta.decay)
         t.hails.update(delta.hails)
 
     def watermarks(self) -> dict[int, int]:
@@ -165,7 +174,14 @@ class MemoryStore:
         t.fleet_revision += int(fleet_changed)
         return t.clock
 
-    def stats(self, network_id: int, net: Network) -> Stats:
+    def stats(
+        self,
+        network_id: int,
+        net: Network,
+        *,
+        forgetting: Forgetting | None = None,
+        at: float = 0.0,
+    ) -> Stats:
         t = self._t
         ped = np.zeros(net.n_links)
         win = np.zeros(net.n_links)
@@ -179,7 +195,23 @@ class MemoryStore:
             cus[i] = c
         for i, n in t.non_customers.items():
             non[i] = n
-        return Stats(ped, win, cus, non)
+        link_last = np.full(net.n_links, np.nan)
+        for i, last in t.link_last_us.items():
+            link_last[i] = last / 1e6
+        node_last = np.full(net.n_nodes, np.nan)
+        for i, mark in t.observed_until_us.items():
+            if mark > 0:
+                node_last[i] = mark / 1e6
+        stats = Stats(ped, win, cus, non, link_last, node_last)
+        if forgetting is None:
+            return stats
+        first = forgetting.first_read_epoch(at)
+        return stats.forgetting(
+            forgetting, ((st, i, e, v) for (st, i, e), v in t.decay.items() if e >= first), at=at
+        )
+
+    def forgetting_half_life(self) -> float | None:
+        return self._t.half_life_s
 
     def hails(self) -> dict[tuple[int, int], int]:
         """Hails served per (node index, horizon)."""
@@ -315,8 +347,8 @@ class MemoryStore:
 class MemoryStores:
     """Transactions over one set of in-memory tables, holding one network."""
 
-    def __init__(self, network: Network) -> None:
-        self._tables = _Tables(network)
+    def __init__(self, network: Network, *, half_life_s: float | None = None) -> None:
+        self._tables = _Tables(network, half_life_s=half_life_s)
         self._lock = threading.RLock()
 
     @contextmanager

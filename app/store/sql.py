@@ -39,6 +39,7 @@ from app.engine import Network
 from app.models import (
     Assignment,
     Batch,
+    ForgettingSum,
     HailCount,
     LinkStat,
     NetworkRecord,
@@ -48,6 +49,7 @@ from app.models import (
     Vehicle,
 )
 from app.observations.delta import Delta
+from app.observations.forgetting import Forgetting, split
 from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
 
 __all__ = ["Precompiled", "Rows", "SqlStore", "SqlStores"]
@@ -274,6 +276,7 @@ _LINKS = Precompiled(
     .values(
         pedestrians=LinkStat.pedestrians + bindparam("b_1"),
         window_us=LinkStat.window_us + bindparam("b_2"),
+        last_us=func.max(LinkStat.last_us, bindparam("b_3")),
     )
 )
 _NODES_SET = update(NodeStat).where(
@@ -362,7 +365,11 @@ def _pg_bulk_add(
 
 
 _PG_LINKS = _pg_bulk_add(
-    LinkStat.__table__, LinkStat.link_index, LinkStat.pedestrians, LinkStat.window_us
+    LinkStat.__table__,
+    LinkStat.link_index,
+    LinkStat.pedestrians,
+    LinkStat.window_us,
+    LinkStat.last_us,
 )
 _PG_NODES = _pg_bulk_add(
     NodeStat.__table__, NodeStat.node_index, NodeStat.customers, NodeStat.non_customers
@@ -373,6 +380,30 @@ _PG_NODES_MARKED = _pg_bulk_add(
     NodeStat.customers,
     NodeStat.non_customers,
     NodeStat.observed_until_us,
+)
+# Forgetting sums: added to (``hi``, ``lo`` both only grow), or created by the first term.
+_ADD_DECAY = Precompiled(
+    {
+        name: (
+            lambda stmt: stmt.on_conflict_do_update(
+                index_elements=["network_id", "stat", "item", "epoch"],
+                set_={
+                    "hi": ForgettingSum.hi + stmt.excluded.hi,
+                    "lo": ForgettingSum.lo + stmt.excluded.lo,
+                },
+            )
+        )(
+            dialect.insert(ForgettingSum).values(
+                network_id=bindparam("b_net"),
+                stat=bindparam("b_stat"),
+                item=bindparam("b_i"),
+                epoch=bindparam("b_epoch"),
+                hi=bindparam("b_hi"),
+                lo=bindparam("b_lo"),
+            )
+        )
+        for name, dialect in (("postgresql", postgresql), ("sqlite", sqlite))
+    }
 )
 _BATCH_COLUMNS = (
     "vehicle_id",
@@ -551,9 +582,9 @@ class SqlStore:
         # Nodes first, then links: a batch with node windows has locked its node rows already
         # (node_watermarks), and every writer must lock them in the same order (PostgreSQL).
         nodes = (_NODES_MARKED, _PG_NODES_MARKED) if marks else (_NODES, _PG_NODES)
-        for (updates, bulk), first, second, third in (
-            (nodes, delta.node_customers, delta.node_non_customers, marks),
-            ((_LINKS, _PG_LINKS), delta.link_pedestrians, delta.link_window_us, None),
+        for (updates, bulk), first, second, third, unmarked in (
+            (nodes, delta.node_customers, delta.node_non_customers, marks, 0),
+            ((_LINKS, _PG_LINKS), delta.link_pedestrians, delta.link_window_us, None, -1),
         ):
             # Rows in index order: concurrent writers lock them in the same order (PostgreSQL).
             # (Every node of the watermarks has a count, if only 0: no third key set.)
@@ -565,15 +596,33 @@ class SqlStore:
                 "b_1": [first[i] for i in rows],
                 "b_2": [second[i] for i in rows],
             }
+            if third is None:  # links: every counted link has a time
+                third = delta.link_last_us
             if third:
-                # 0 for a node with pickups only: max() keeps its watermark (never below 0).
-                columns["b_3"] = [third.get(i, 0) for i in rows]
+                # The unmarked value for a node with pickups only: max() keeps its watermark
+                # (never below 0).
+                columns["b_3"] = [third.get(i, unmarked) for i in rows]
             if postgres:
                 lock, add = bulk
                 lock.execute(conn, {"b_net": network_id, "b_i": rows})
                 add.execute(conn, {"b_net": network_id, **columns})
             else:
                 updates.executemany_columns(conn, columns, b_net=network_id)
+        if delta.decay:
+            # In key order, so that concurrent writers lock the rows in one order (PostgreSQL).
+            keys = sorted(delta.decay)
+            parts = [split(delta.decay[k]) for k in keys]
+            _ADD_DECAY.executemany_columns(
+                conn,
+                {
+                    "b_stat": [k[0] for k in keys],
+                    "b_i": [k[1] for k in keys],
+                    "b_epoch": [k[2] for k in keys],
+                    "b_hi": [p[0] for p in parts],
+                    "b_lo": [p[1] for p in parts],
+                },
+                b_net=network_id,
+            )
         insert_ = postgresql.insert if postgres else sqlite.insert
         for (node, horizon), served in sorted(delta.hails.items()):
             stmt = insert_(HailCount).values(
@@ -589,24 +638,62 @@ class SqlStore:
         params = {"b_time": event_time, "b_fleet": 1 if fleet_changed else 0}
         return float(_ADVANCE.execute(self._conn, params).scalar_one())
 
-    def stats(self, network_id: int, net: Network) -> Stats:
+    def stats(
+        self,
+        network_id: int,
+        net: Network,
+        *,
+        forgetting: Forgetting | None = None,
+        at: float = 0.0,
+    ) -> Stats:
         ped = np.zeros(net.n_links)
         win = np.zeros(net.n_links)
-        for i, p, w in self._conn.execute(
-            select(LinkStat.link_index, LinkStat.pedestrians, LinkStat.window_us).where(
-                LinkStat.network_id == network_id
-            )
+        link_last = np.full(net.n_links, np.nan)
+        for i, p, w, last in self._conn.execute(
+            select(
+                LinkStat.link_index, LinkStat.pedestrians, LinkStat.window_us, LinkStat.last_us
+            ).where(LinkStat.network_id == network_id)
         ):
             ped[i], win[i] = p, w / 1e6
+            if last >= 0:
+                link_last[i] = last / 1e6
         cus = np.zeros(net.n_nodes)
         non = np.zeros(net.n_nodes)
-        for i, c, n in self._conn.execute(
-            select(NodeStat.node_index, NodeStat.customers, NodeStat.non_customers).where(
-                NodeStat.network_id == network_id
-            )
+        node_last = np.full(net.n_nodes, np.nan)
+        for i, c, n, mark in self._conn.execute(
+            select(
+                NodeStat.node_index,
+                NodeStat.customers,
+                NodeStat.non_customers,
+                NodeStat.observed_until_us,
+            ).where(NodeStat.network_id == network_id)
         ):
             cus[i], non[i] = c, n
-        return Stats(ped, win, cus, non)
+            if mark > 0:
+                node_last[i] = mark / 1e6
+        stats = Stats(ped, win, cus, non, link_last, node_last)
+        if forgetting is None:
+            return stats
+        rows = self._conn.execute(
+            select(
+                ForgettingSum.stat,
+                ForgettingSum.item,
+                ForgettingSum.epoch,
+                ForgettingSum.hi,
+                ForgettingSum.lo,
+            ).where(
+                ForgettingSum.network_id == network_id,
+                ForgettingSum.epoch >= forgetting.first_read_epoch(at),
+            )
+        )
+        return stats.forgetting(
+            forgetting, ((st, i, e, (hi << 32) + lo) for st, i, e, hi, lo in rows), at=at
+        )
+
+    def forgetting_half_life(self) -> float | None:
+        return self.session.scalars(
+            select(ServiceState.half_life_s).where(ServiceState.id == 1)
+        ).one()
 
     # -- vehicles
 

@@ -34,7 +34,7 @@ class _Memory:
     def __init__(self, settings: Settings, net: Network) -> None:
         self.settings = settings
         self.metrics = Metrics()
-        self.stores = MemoryStores(net)
+        self.stores = MemoryStores(net, half_life_s=settings.half_life_s)
 
 
 def _script(net: Network, seed: int) -> list[tuple[str, dict[str, Any]]]:
@@ -115,9 +115,20 @@ def _run(ctx: Any, script: list[tuple[str, dict[str, Any]]]) -> list[Any]:
     return seen
 
 
-@pytest.mark.parametrize("planner", ["chance_constrained", "expected_value", "sensing"])
-def test_memory_store_answers_as_the_sql_store(database_url: str, planner: str) -> None:
-    settings = make_settings(database_url, planner=planner)
+@pytest.mark.parametrize(
+    ("planner", "half_life"),
+    [
+        ("chance_constrained", None),
+        ("expected_value", None),
+        ("sensing", None),
+        # Forgetting: the weighted posteriors from both stores' sums agree to the last bit.
+        ("pooled_served", 120.0),
+    ],
+)
+def test_memory_store_answers_as_the_sql_store(
+    database_url: str, planner: str, half_life: float | None
+) -> None:
+    settings = make_settings(database_url, planner=planner, half_life_s=half_life)
     with TestClient(create_app(settings, migrate_on_start=False)) as client:
         runtime = client.app.state.runtime  # type: ignore[attr-defined]
         with runtime.stores.read() as store:
