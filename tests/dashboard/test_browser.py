@@ -153,6 +153,10 @@ def test_the_page_loads_cleanly_and_draws_every_node_and_link(
     assert sorted(drawn_nodes) == sorted(node["id"] for node in net["nodes"])
     p.wait_for_selector("#status[data-state='live']")
     assert p.text_content("#plan") and DEFAULT_PLANNER in p.text_content("#plan")
+    # The forgetting in force, as the plan says it.
+    half_life = httpx.get(f"{server.url}/v1/plan").json()["half_life_s"]
+    want = "off (never forgets)" if half_life is None else "half-life "
+    assert want in (p.text_content("#plan") or "")
     assert p.locator("#node-table tbody tr").count() == len(net["nodes"])
     shot = tmp_path / "dashboard.png"
     p.screenshot(path=str(shot))
@@ -196,6 +200,11 @@ def test_clicking_a_node_opens_its_forecast_pmf(page: Page, server: Server) -> N
     assert int(np.argmax(heights)) == int(np.argmax(pmf))
     assert np.allclose(np.array(heights) / max(heights), np.array(pmf) / max(pmf), atol=1e-3)
     assert "selected" in (p.get_attribute(f'#nodes circle[data-node="{node}"]', "class") or "")
+    # How old the node's evidence is, as the forecast says it.
+    age = httpx.get(f"{server.url}/v1/nodes/{node}/forecast").json()["evidence_age_s"]
+    evidence = p.text_content("#forecast-evidence") or ""
+    assert ("no evidence yet" in evidence) == (age is None), evidence
+    assert age is None or "newest evidence" in evidence
     assert page.errors == []
 
 

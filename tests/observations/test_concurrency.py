@@ -53,11 +53,16 @@ def _batch(rng: random.Random, seq: int, links: list[str], nodes: list[str]) -> 
     }
 
 
+@pytest.mark.parametrize("half_life", [None, "300"], ids=["static", "forgetting"])
 def test_concurrent_vehicles_lose_no_update(
-    database_url: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    database_url: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, half_life: str | None
 ) -> None:
+    """With forgetting on, its sums too are what the log replays to (``rebuild --check``)."""
+    env = {} if half_life is None else {"HAILFLEET_HALF_LIFE_S": half_life}
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
     with (
-        Server(database_url, ADMIN, log_dir=tmp_path) as srv,
+        Server(database_url, ADMIN, log_dir=tmp_path, env=env) as srv,
         httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False) as http,
     ):
         net = http.get("/v1/network").json()
@@ -155,7 +160,10 @@ def test_concurrent_vehicles_lose_no_update(
             assert (shown[vid]["state_time"], shown[vid]["node"]) == (last["time"], last["node"])
 
         node = next(p for p in http.get("/v1/posteriors/nodes").json() if p["node"] == nodes[0])
-        assert node["customers"] == VEHICLES * BATCHES
+        if half_life is None:
+            assert node["customers"] == VEHICLES * BATCHES
+        else:  # 30 s of pickups, a half-life of 300 s: the oldest weigh 2^-0.1 less
+            assert 0.9 * VEHICLES * BATCHES < node["customers"] < VEHICLES * BATCHES
         assert http.get("/v1/counters").json() == [
             {"node": nodes[0], "horizon": 0, "served": VEHICLES * BATCHES}
         ]

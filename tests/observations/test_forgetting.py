@@ -92,7 +92,8 @@ def test_the_worked_example(database_url: str) -> None:
     s = make_settings(database_url, half_life_s=600.0)
     with TestClient(create_app(s, migrate_on_start=False)) as client:
         vid, auth = register(client)
-        link = client.get("/v1/network").json()["links"][0]["id"]
+        first = client.get("/v1/network").json()["links"][0]
+        link, origin = first["id"], first["origin"]
         count = {"link": link, "pedestrians": 8, "window_s": 20.0, "time": 100.0}
         _post(client, vid, auth, {"seq": 1, "event_time": 100.0, "link_counts": [count]})
         _post(client, vid, auth, {"seq": 2, "event_time": 700.0})
@@ -103,6 +104,12 @@ def test_the_worked_example(database_url: str) -> None:
         assert post["beta"] == pytest.approx(60.0 + 10.0, rel=1e-9)
         assert post["last_count_time"] == 100.0
         assert client.get("/v1/plan").json()["half_life_s"] == 600.0
+        # The link's origin learned from it, 600 s ago.
+        forecast = client.get(f"/v1/nodes/{origin}/forecast").json()
+        assert forecast["evidence_age_s"] == pytest.approx(600.0)
+        assert forecast["half_life_s"] == 600.0
+        node = next(p for p in client.get("/v1/posteriors/nodes").json() if p["node"] == origin)
+        assert node["evidence_time"] == 100.0 and node["evidence_age_s"] == pytest.approx(600.0)
 
 
 def _reference(

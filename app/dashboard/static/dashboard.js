@@ -360,6 +360,8 @@ function apply(message) {
 function renderPlan(plan, clock) {
   const rows = [
     ["planner", plan.planner],
+    ["forgetting", plan.half_life_s === null || plan.half_life_s === undefined
+      ? "off (never forgets)" : `half-life ${ageText(plan.half_life_s)}`],
     ["eta", plan.eta === null ? "–" : plan.eta],
     ["horizon", `${plan.horizon} (${fmt(plan.horizon_start, 0)}–${fmt(plan.horizon_end, 0)} s)`],
     ["objective", fmt(plan.objective)],
@@ -632,8 +634,25 @@ const refreshForecast = throttled(async () => {
   if (state.selected === id) drawForecast(forecast);
 }, 1000);
 
+// A duration in seconds as an operator reads it: "45 s", "12 min", "3.5 h".
+function ageText(s) {
+  if (s < 90) return `${fmt(s, 0)} s`;
+  if (s < 5400) return `${fmt(s / 60, 0)} min`;
+  return `${fmt(s / 3600, 1)} h`;
+}
+
+function evidenceText(forecast) {
+  if (forecast.evidence_age_s === null || forecast.evidence_age_s === undefined) {
+    return "no evidence yet: this is the prior's forecast";
+  }
+  const fading = forecast.half_life_s
+    ? ` (weighs ${fmt(2 ** (-forecast.evidence_age_s / forecast.half_life_s))} now)` : "";
+  return `newest evidence ${ageText(forecast.evidence_age_s)} old${fading}`;
+}
+
 function drawForecast(forecast) {
   const chart = $("forecast-chart");
+  $("forecast-evidence").textContent = evidenceText(forecast);
   const [W, H, left, bottom] = [320, 130, 26, 14];
   const pmf = forecast.pmf;
   const max = Math.max(...pmf, 1e-12);
