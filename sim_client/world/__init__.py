@@ -4,12 +4,23 @@
 :class:`~sim_client.transport.Transport`, in simulated time and deterministically for a
 generator seed and the transport's answers; :mod:`sim_client.realtime` paces it against the
 wall clock.  The protocol and the sensor model are documented in
-:mod:`sim_client.world._world`.
+:mod:`sim_client.world._world`; a :class:`RateProfile` (:func:`profile`) makes the routes'
+rates vary over the episode.
 """
 
 from __future__ import annotations
 
 from sim_client.world._events import EventQueue
+from sim_client.world._profiles import (
+    MELBOURNE_HOURLY_MEANS,
+    PROFILES,
+    RateProfile,
+    constant_profile,
+    diurnal_profile,
+    melbourne_hourly_means,
+    profile,
+    step_profile,
+)
 from sim_client.world._scenario import (
     PedestrianRoute,
     Scenario,
@@ -19,11 +30,19 @@ from sim_client.world._scenario import (
 from sim_client.world._world import EpisodeResult, World
 
 __all__ = [
+    "MELBOURNE_HOURLY_MEANS",
+    "PROFILES",
     "EpisodeResult",
     "EventQueue",
     "PedestrianRoute",
+    "RateProfile",
     "Scenario",
     "World",
+    "constant_profile",
+    "diurnal_profile",
+    "melbourne_hourly_means",
     "paper_campus_scenario",
+    "profile",
     "random_routes_scenario",
+    "step_profile",
 ]

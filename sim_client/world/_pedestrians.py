@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from app.engine import Network
+from sim_client.world._profiles import RateProfile
 from sim_client.world._scenario import PedestrianRoute
 
 __all__ = ["Customer", "PedestrianField", "node_customer_rates", "walk_path"]
@@ -82,6 +83,17 @@ class PedestrianField:
     ``Poisson(gamma duration)``, its times and customer draws, then those of the warm-up
     ``[-W_r, 0)``, then those of the tail ``[duration, duration + wait)``.
 
+    With a time-varying `profile` route ``r`` is instead an inhomogeneous Poisson process of
+    piecewise-constant intensity ``gamma_r * profile.factor(r, t)``, sampled exactly: each of
+    the three intervals is cut into the profile's pieces (:meth:`RateProfile.pieces`; the
+    warm-up lies in the first piece, the tail in the last one if the profile's breaks are
+    before `duration_s`), and each piece ``(t0, t1, f)`` in turn draws its count
+    ``Poisson(gamma f (t1 - t0))`` and then its times uniformly in ``[t0, t1)``; after the
+    last piece come the interval's customer draws.  At time 0 the campus is then in the
+    stationary state of the first piece's rates; after a break the link entries follow the new
+    rates with the delay of the walk to the link.  A profile that is ``None`` or
+    :attr:`~RateProfile.is_constant` draws exactly as the homogeneous world does.
+
     Parameters
     ----------
     net : Network
@@ -90,6 +102,8 @@ class PedestrianField:
         Episode length and customers' wait, seconds.
     rngs : sequence of numpy.random.Generator
         One per route.
+    profile : RateProfile, optional
+        The routes' rate multipliers over time (default: constant).
     """
 
     def __init__(
@@ -100,8 +114,10 @@ class PedestrianField:
         duration_s: float,
         wait_s: float,
         rngs: Sequence[np.random.Generator],
+        profile: RateProfile | None = None,
     ) -> None:
         self.wait_s = wait_s
+        varying = profile is not None and not profile.is_constant
         link_origin = net.link_origin.tolist()
         walk_time = net.link_walk_time.tolist()
         self._link_origin: list[int] = link_origin
@@ -126,8 +142,16 @@ class PedestrianField:
                 (-warm_s, warm_s, False),
                 (duration_s, wait_s, False),
             ):
-                n = int(rng.poisson(route.gamma * length))
-                times = np.sort(rng.uniform(start, start + length, n)).tolist()
+                if varying:
+                    assert profile is not None
+                    times = _piecewise_times(
+                        rng, route.gamma, profile.pieces(r, start, start + length)
+                    )
+                    n = len(times)
+                else:
+                    # The paper's homogeneous world: these draws must not change.
+                    n = int(rng.poisson(route.gamma * length))
+                    times = np.sort(rng.uniform(start, start + length, n)).tolist()
                 is_customer = (rng.random(n) < route.customer_fraction).tolist()
                 for t, customer in zip(times, is_customer, strict=True):
                     if not customer:
@@ -205,12 +229,49 @@ class PedestrianField:
         )
 
 
-def node_customer_rates(net: Network, routes: Sequence[PedestrianRoute]) -> list[float]:
+def _piecewise_times(
+    rng: np.random.Generator, gamma: float, pieces: Sequence[tuple[float, float, float]]
+) -> list[float]:
+    """Sorted arrival times of a Poisson process of rate ``gamma * f`` on each piece."""
+    times: list[float] = []
+    for t0, t1, f in pieces:
+        n = int(rng.poisson(gamma * f * (t1 - t0)))
+        times.extend(np.sort(rng.uniform(t0, t1, n)).tolist())
+    return times
+
+
+def node_customer_rates(
+    net: Network,
+    routes: Sequence[PedestrianRoute],
+    *,
+    profile: RateProfile | None = None,
+    at: float | None = None,
+    duration_s: float | None = None,
+) -> list[float]:
     """True customer arrival rate of every node in pedestrians per minute.
 
-    ``sum of f_r gamma_r * 60`` over the routes whose origin is the node.
+    ``sum of f_r gamma_r * 60`` over the routes whose origin is the node, each term multiplied
+    by the `profile`'s factor of route ``r``: at time `at`, or, if `at` is ``None``, averaged
+    over the episode ``[0, duration_s)``.  Without a profile, or with a constant one, the
+    factors are 1 and `at` and `duration_s` are not used.
+
+    Raises
+    ------
+    ValueError
+        If a time-varying profile is given with neither `at` nor `duration_s`.
     """
     rates = [0.0] * net.n_nodes
-    for route in routes:
-        rates[net.node_index(route.origin)] += route.customer_fraction * route.gamma * 60.0
+    if profile is None or profile.is_constant:
+        for route in routes:
+            rates[net.node_index(route.origin)] += route.customer_fraction * route.gamma * 60.0
+        return rates
+    if at is None and duration_s is None:
+        raise ValueError("node_customer_rates: a time-varying profile needs at or duration_s")
+    for r, route in enumerate(routes):
+        if at is not None:
+            factor = profile.factor(r, at)
+        else:
+            assert duration_s is not None
+            factor = profile.mean_factor(r, duration_s)
+        rates[net.node_index(route.origin)] += route.customer_fraction * route.gamma * factor * 60.0
     return rates

@@ -11,6 +11,7 @@ import numpy as np
 
 from app.engine import Network, Speeds
 from app.scenarios import paper_campus_network_data
+from sim_client.world._profiles import RateProfile
 
 __all__ = ["PedestrianRoute", "Scenario", "paper_campus_scenario", "random_routes_scenario"]
 
@@ -34,7 +35,8 @@ class PedestrianRoute:
     origin, destination : str
         Node ids, different from each other.
     gamma : float
-        Poisson arrival rate in pedestrians per second, ``>= 0``.
+        Poisson arrival rate in pedestrians per second, ``>= 0`` (its average over the episode
+        if the scenario has a time-varying :attr:`Scenario.profile`).
     customer_fraction : float
         Probability that an arriving pedestrian is a customer, in ``[0, 1]``.
 
@@ -97,6 +99,11 @@ class Scenario:
         paper's 20 m).  The world treats reaching the node as coming within the radius; a
         node observation's window is the customers' wait, not a time in the radius (see the
         Sensors notes of :mod:`sim_client.world._world`).
+    profile : RateProfile, optional
+        How the routes' rates vary over the episode: route ``r`` arrives at rate
+        ``gamma_r * profile.factor(r, t)`` (see :mod:`sim_client.world._profiles`).  ``None``
+        (the default) is the paper's constant world; every break of the profile must be
+        before `duration_s`, so build the profile for the scenario's duration.
 
     Raises
     ------
@@ -115,6 +122,7 @@ class Scenario:
     walk_speed: float = 1.5
     wait_s: float = 30.0
     pickup_radius_m: float = 20.0
+    profile: RateProfile | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.network_data, Mapping) or "nodes" not in self.network_data:
@@ -147,6 +155,16 @@ class Scenario:
         ):
             value = _number(getattr(self, name), f"Scenario.{name}", low=0.0, strict=strict)
             object.__setattr__(self, name, value)
+        if self.profile is not None:
+            if not isinstance(self.profile, RateProfile):
+                raise ValueError(
+                    f"Scenario.profile must be a RateProfile or None, got {self.profile!r}"
+                )
+            if self.profile.breaks_s[-1] >= self.duration_s:
+                raise ValueError(
+                    f"Scenario.profile: its last break {self.profile.breaks_s[-1]} s is not "
+                    f"before duration_s = {self.duration_s} (build it for this duration)"
+                )
 
     def network(self) -> Network:
         """The scenario's network, walked at `walk_speed`, with its exploration routes.

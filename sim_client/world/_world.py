@@ -2,7 +2,9 @@
 
 One :class:`World` is one episode.  Its pedestrians are sampled when it is built
 (:class:`~sim_client.world._pedestrians.PedestrianField`); running it plays the fleet against
-a :class:`~sim_client.transport.Transport`, event by event, in simulated time only.
+a :class:`~sim_client.transport.Transport`, event by event, in simulated time only.  The
+scenario's :attr:`~sim_client.world.Scenario.profile`, if any, makes the routes' rates vary
+over the episode (:mod:`sim_client.world._profiles`).
 
 The fleet's protocol
 --------------------
@@ -142,10 +144,12 @@ class EpisodeResult:
         Sample times, every 60 s from 60 to `duration_s`.
     mse : tuple of float
         At each sample time, the mean over nodes of the squared error (in (ped/min)**2)
-        between the true customer arrival rate and the dispatcher's estimate
-        ``fraction_mean * rate_mean * 60``.
+        between the true customer arrival rate at that time
+        (:meth:`World.true_customer_rates` with ``at=`` the sample time; constant without a
+        time-varying profile) and the dispatcher's estimate ``fraction_mean * rate_mean * 60``.
     stationary_mse : tuple of float
-        The same for the stationary counter (see :class:`World`).
+        The same for the stationary counter (see :class:`World`), against the same true
+        rates.
     reports, link_traversals, assignments_applied, assignment_requests, dropoffs : int
         Batches sent, links driven to their end, orders applied, ``assignment()`` calls and
         drop-offs.
@@ -258,6 +262,16 @@ def _vehicle_seconds(trace: list[tuple[Any, ...]], n_vehicles: int, end: float) 
     return totals
 
 
+def _check_time(at: object) -> float:
+    if (
+        isinstance(at, bool)
+        or not isinstance(at, (int, float, np.integer, np.floating))
+        or not math.isfinite(float(at))
+    ):
+        raise ValueError(f"at must be a finite number of seconds, got {at!r}")
+    return float(at)
+
+
 def _check_rng(rng: object) -> np.random.Generator:
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -332,6 +346,7 @@ class World:
             duration_s=scenario.duration_s,
             wait_s=scenario.wait_s,
             rngs=children[:-1],
+            profile=scenario.profile,
         )
         starts = children[-1].choice(net.n_nodes, size=scenario.n_vehicles, replace=False)
         self.start_nodes: tuple[str, ...] = tuple(net.node_ids[int(i)] for i in starts)
@@ -346,7 +361,11 @@ class World:
         self._x: list[float] = net.xy[:, 0].tolist()
         self._y: list[float] = net.xy[:, 1].tolist()
         self._routes: dict[tuple[int, int], tuple[int, ...]] = {}
-        self._true_rates = node_customer_rates(net, scenario.routes)
+        self._true_rates = node_customer_rates(
+            net, scenario.routes, profile=scenario.profile, duration_s=scenario.duration_s
+        )
+        profile = scenario.profile
+        self._varying = profile is not None and not profile.is_constant
         n_links = net.n_links
         alpha0, beta0 = node_rates(
             np.full(n_links, prior.link_alpha),
@@ -411,15 +430,38 @@ class World:
             node_id: field.customers_between(i, t0, t1) for i, node_id in enumerate(self._node_ids)
         }
 
-    def true_customer_rates(self) -> dict[str, float]:
+    def true_customer_rates(self, *, at: float | None = None) -> dict[str, float]:
         """True customer arrival rate of every node, pedestrians per minute.
+
+        Parameters
+        ----------
+        at : float, optional
+            Time in seconds of the instantaneous rate; by default the rate averaged over the
+            scenario's duration.  Without a time-varying profile both are the same.
 
         Returns
         -------
         dict
-            Node id -> ``sum of f_r gamma_r 60`` over the routes starting there.
+            Node id -> ``sum of f_r gamma_r factor_r 60`` over the routes starting there,
+            ``factor_r`` the scenario profile's factor of route ``r`` at `at` (or its mean
+            over the episode); 1 without a profile.
+
+        Raises
+        ------
+        ValueError
+            If `at` is not a finite number.
         """
-        return dict(zip(self._node_ids, self._true_rates, strict=True))
+        if at is None or not self._varying:
+            if at is not None:
+                _check_time(at)
+            return dict(zip(self._node_ids, self._true_rates, strict=True))
+        return dict(zip(self._node_ids, self._rates_at(_check_time(at)), strict=True))
+
+    def _rates_at(self, t: float) -> list[float]:
+        if not self._varying:
+            return self._true_rates
+        sc = self.scenario
+        return node_customer_rates(self.network, sc.routes, profile=sc.profile, at=t)
 
     @property
     def n_customers(self) -> int:
@@ -640,7 +682,7 @@ class World:
             str(p["node"]): float(p["fraction_mean"]) * float(p["rate_mean"]) * 60.0
             for p in transport.node_posteriors()
         }
-        true = self._true_rates
+        true = self._rates_at(t)
         err = 0.0
         for i, node_id in enumerate(self._node_ids):
             if node_id not in estimate:

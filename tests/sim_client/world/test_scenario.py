@@ -10,8 +10,11 @@ from app.scenarios import paper_campus_network_data
 from sim_client.world import (
     PedestrianRoute,
     Scenario,
+    constant_profile,
+    diurnal_profile,
     paper_campus_scenario,
     random_routes_scenario,
+    step_profile,
 )
 
 
@@ -69,3 +72,17 @@ def test_random_routes_on_any_network() -> None:
     small = {"nodes": data["nodes"][:9], "links": []}
     with pytest.raises(ValueError, match="at least 10 nodes"):
         random_routes_scenario(small, seed=0)
+
+
+def test_the_profile_is_checked_against_the_duration() -> None:
+    s = paper_campus_scenario()
+    assert s.profile is None
+    assert dataclasses.replace(s, profile=constant_profile()).profile == constant_profile()
+    long = dataclasses.replace(s, duration_s=4 * 3600.0, profile=diurnal_profile(4 * 3600.0))
+    assert long.profile is not None and long.profile.name == "diurnal"
+    with pytest.raises(ValueError, match=r"Scenario\.profile must be a RateProfile"):
+        dataclasses.replace(s, profile="step")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"Scenario\.profile: its last break"):
+        dataclasses.replace(s, profile=step_profile(8000.0))
+    with pytest.raises(ValueError, match=r"Scenario\.profile: its last break"):
+        dataclasses.replace(long, duration_s=3600.0)

@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from app.observations.schemas import BatchCreate
-from sim_client.world import World, paper_campus_scenario
+from sim_client.scenarios import scenario
+from sim_client.transports.inprocess import InProcessTransport
+from sim_client.world import World, constant_profile, paper_campus_scenario, step_profile
 from tests.sim_client.world.fakes import ScriptedTransport
 
 SCENARIO = paper_campus_scenario()
@@ -372,3 +374,79 @@ def test_waiting_link_counts_are_the_pedestrians_entering_each_outgoing_link() -
     heartbeats = _watching(plain, node, out)
     assert len(heartbeats) >= 5
     assert not any(b["link_counts"] for b in heartbeats)
+
+
+# -- a time-varying world (RateProfile) ------------------------------------------------------
+
+STEP = dataclasses.replace(SCENARIO, profile=step_profile(SCENARIO.duration_s))
+
+
+def test_a_constant_profile_plays_the_identical_episode() -> None:
+    w1, t1, r1 = _episode(7, waits={0: ORIGINS[0]}, surprises=SURPRISES)
+    constant = dataclasses.replace(SCENARIO, profile=constant_profile())
+    w2, t2, r2 = _episode(7, scenario=constant, waits={0: ORIGINS[0]}, surprises=SURPRISES)
+    assert w1.trace == w2.trace and t1.batches == t2.batches and r1 == r2
+    assert (
+        w2.true_customer_rates(at=1234.0) == w2.true_customer_rates() == (w1.true_customer_rates())
+    )
+
+
+def test_true_customer_rates_follow_the_profile() -> None:
+    world = World(STEP, rng=np.random.default_rng(0))
+    mean = world.true_customer_rates()
+    assert mean == pytest.approx(
+        World(SCENARIO, rng=np.random.default_rng(0)).true_customer_rates()
+    )
+    node_of = {r: route.origin for r, route in enumerate(STEP.routes) if route.customer_fraction}
+    for t, even, odd in ((0.0, 1.5, 0.5), (1799.0, 1.5, 0.5), (1800.0, 0.5, 1.5), (9e9, 0.5, 1.5)):
+        now = world.true_customer_rates(at=t)
+        assert sum(now.values()) == pytest.approx(
+            sum(mean[n] * (odd if r % 2 else even) for r, n in node_of.items())
+        )
+        for r, node in node_of.items():
+            assert now[node] == pytest.approx(mean[node] * (odd if r % 2 else even))
+    with pytest.raises(ValueError, match="at"):
+        world.true_customer_rates(at=math.nan)
+
+
+def test_the_estimation_error_compares_with_the_rates_at_the_sample_time() -> None:
+    world = World(STEP, rng=np.random.default_rng(0))
+    tracking = ScriptedTransport(
+        world.network, posterior=lambda n: (1.0, world.true_customer_rates(at=world.now)[n] / 60)
+    )
+    result = world.run(tracking)
+    assert result.mse == pytest.approx([0.0] * 60)
+    # An estimate of the episode's average rates is wrong by a factor 1.5 or 0.5 throughout.
+    other = World(STEP, rng=np.random.default_rng(0))
+    mean = other.true_customer_rates()
+    result = other.run(ScriptedTransport(other.network, posterior=lambda n: (1.0, mean[n] / 60)))
+    expected = sum((0.5 * r) ** 2 for r in mean.values()) / len(mean)
+    assert result.mse == pytest.approx([expected] * 60)
+    assert expected == pytest.approx(3 * 0.25**2 / 33)  # three customer routes at 0.5 ped/min
+
+
+def test_a_step_world_runs_against_the_service_in_process() -> None:
+    sc = scenario("paper-campus", profile="step", duration_s=1200.0)
+    assert sc.profile is not None and sc.profile.breaks_s == (0.0, 600.0)
+    world = World(sc, rng=np.random.default_rng(4))
+    service = InProcessTransport(
+        sc.network_data,
+        planner="expected_value",
+        horizon_s=sc.horizon_s,
+        route_links=sc.route_links,
+    )
+    result = world.run(service)
+    assert world.finished and result.duration_s == 1200.0
+    assert result.customers == result.served + result.walked == world.n_customers > 0
+    assert len(result.mse) == 20 and all(math.isfinite(x) for x in result.mse)
+    # Demand moved: even customer routes brought their customers before the step, odd after.
+    before = {r: 0 for r in range(len(sc.routes))}
+    after = dict(before)
+    for c in world._field.customers:
+        (before if c.time < 600.0 else after)[c.route] += 1
+    even = [r for r, route in enumerate(sc.routes) if route.customer_fraction and r % 2 == 0]
+    odd = [r for r, route in enumerate(sc.routes) if route.customer_fraction and r % 2 == 1]
+    if even:
+        assert sum(before[r] for r in even) > sum(after[r] for r in even)
+    if odd:
+        assert sum(before[r] for r in odd) < sum(after[r] for r in odd)
