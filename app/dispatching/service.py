@@ -34,6 +34,7 @@ from app.engine import (
     Network,
     Planner,
     Prior,
+    anchored_beliefs,
     arrival_cdf,
     arrival_pmf,
     assign_vehicles,
@@ -52,13 +53,12 @@ from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
 __all__ = [
     "Dispatcher",
     "beliefs_of",
-    "current_stats",
+    "current_beliefs",
     "derived_prior",
     "evidence_times",
     "fit_plan",
     "hail_of",
     "planner_prior",
-    "planning_beliefs",
     "prior_of",
     "replan_due",
 ]
@@ -96,13 +96,32 @@ def hail_of(net: Network, wait_s: float) -> HailModel:
     return hail_model(net, wait_s=wait_s)
 
 
-def current_stats(settings: Settings, store: Store, network_id: int, net: Network) -> Stats:
-    """The statistics the service plans and reads posteriors with: the exact counts, or with
-    a half-life (``HAILFLEET_HALF_LIFE_S``) weighted by age at the service's clock."""
+def current_beliefs(
+    settings: Settings, planner: Planner, store: Store, network_id: int, net: Network
+) -> tuple[Stats, Beliefs]:
+    """The statistics and posteriors the service plans and answers with.
+
+    Without a half-life (``HAILFLEET_HALF_LIFE_S``): the exact counts under the planner's
+    prior (:func:`planner_prior`), the paper's posteriors.  With one: the counts weighted by
+    age at the service's clock (:mod:`app.observations.forgetting`), on posteriors anchored
+    on those long-run ones (:func:`app.engine.anchored_beliefs`), so that what ages is
+    forgotten towards what was learned over the whole day, not towards the prior.
+    """
+    exact = store.stats(network_id, net)
+    prior = planner_prior(settings, planner, net, exact)
+    long_run = beliefs_of(prior, exact)
     forgetting = forgetting_of(settings.half_life_s)
     if forgetting is None:
-        return store.stats(network_id, net)
-    return store.stats(network_id, net, forgetting=forgetting, at=store.state().clock)
+        return exact, long_run
+    recent = store.stats(network_id, net, forgetting=forgetting, at=store.state().clock)
+    return recent, anchored_beliefs(
+        long_run,
+        prior,
+        pedestrians=recent.pedestrians,
+        window_s=recent.window_s,
+        customers=recent.customers,
+        non_customers=recent.non_customers,
+    )
 
 
 def evidence_times(net: Network, stats: Stats) -> npt.NDArray[np.float64]:
@@ -126,11 +145,6 @@ def planner_prior(settings: Settings, planner: Planner, net: Network, stats: Sta
         customers=stats.customers,
         non_customers=stats.non_customers,
     )
-
-
-def planning_beliefs(settings: Settings, planner: Planner, net: Network, stats: Stats) -> Beliefs:
-    """The posteriors `planner` plans with: the statistics under :func:`planner_prior`."""
-    return beliefs_of(planner_prior(settings, planner, net, stats), stats)
 
 
 def beliefs_of(prior: Prior, stats: Stats) -> Beliefs:
@@ -289,9 +303,7 @@ class Dispatcher:
             by_id = self.true_counts(horizon)
             true_counts = np.array([by_id.get(n, 0) for n in net.node_ids], dtype=np.float64)
         with self.stores.write() as store:
-            beliefs = planning_beliefs(
-                s, self.planner, net, current_stats(s, store, network_id, net)
-            )
+            _, beliefs = current_beliefs(s, self.planner, store, network_id, net)
             n_free = store.free_placed_count()
             n_placed = store.placed_count()
             chance = self.planner == "chance_constrained"
@@ -438,12 +450,8 @@ class Dispatcher:
                 if state.assigned_revision != state.fleet_revision or (
                     state.assigned_horizon != horizon
                 ):
-                    settings = self.ctx.settings
-                    beliefs = planning_beliefs(
-                        settings,
-                        self.planner,
-                        net,
-                        current_stats(settings, store, network_id, net),
+                    _, beliefs = current_beliefs(
+                        self.ctx.settings, self.planner, store, network_id, net
                     )
                     vehicles = np.array(plan.vehicles, dtype=np.int64)
                     self._assign(store, net, beliefs, vehicles, horizon)
@@ -496,7 +504,7 @@ class Dispatcher:
         pooled = None
         if self.planner in POOLED_PLANNERS:
             with self.stores.read() as store:
-                stats = current_stats(self.ctx.settings, store, network_id, net)
+                stats = store.stats(network_id, net)
             prior = planner_prior(self.ctx.settings, self.planner, net, stats)
             pooled = PriorPublic(**asdict(prior))
         counts = plan.vehicles
@@ -518,8 +526,8 @@ class Dispatcher:
 
     def _beliefs(self, store: Store) -> tuple[Network, Stats, Beliefs]:
         network_id, net = store.current_network()
-        stats = current_stats(self.ctx.settings, store, network_id, net)
-        return net, stats, planning_beliefs(self.ctx.settings, self.planner, net, stats)
+        stats, beliefs = current_beliefs(self.ctx.settings, self.planner, store, network_id, net)
+        return net, stats, beliefs
 
     def link_posteriors(self, store: Store) -> list[LinkPosteriorPublic]:
         net, stats, bel = self._beliefs(store)

@@ -5,7 +5,7 @@ No web framework, database, files, wall clock or global random state: randomness
 """
 
 from app.engine._arrivals import arrival_cdf, arrival_pmf
-from app.engine._pooling import pooled_prior
+from app.engine._pooling import anchored_beliefs, pooled_prior
 from app.engine._priors import exploring_prior
 from app.engine._served import (
     HailModel,
@@ -65,6 +65,7 @@ __all__ = [
     "VehicleKind",
     "allocate",
     "allocation_cost",
+    "anchored_beliefs",
     "arrival_cdf",
     "arrival_pmf",
     "assign_vehicles",

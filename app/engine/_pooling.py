@@ -20,9 +20,9 @@ import numpy as np
 import numpy.typing as npt
 
 from app.engine._validation import real_array
-from app.engine.posterior import Prior
+from app.engine.posterior import Beliefs, Prior
 
-__all__ = ["pooled_prior"]
+__all__ = ["anchored_beliefs", "pooled_prior"]
 
 
 def pooled_prior(
@@ -94,4 +94,69 @@ def pooled_prior(
         link_beta=prior.link_beta,
         fraction_a=(prior.fraction_a + k_sum) * share,
         fraction_b=(prior.fraction_b + m_sum) * share,
+    )
+
+
+def anchored_beliefs(
+    long_run: Beliefs,
+    prior: Prior,
+    *,
+    pedestrians: npt.ArrayLike,
+    window_s: npt.ArrayLike,
+    customers: npt.ArrayLike,
+    non_customers: npt.ArrayLike,
+) -> Beliefs:
+    """Posteriors of recent, age-weighted statistics, anchored on the long-run posteriors.
+
+    Forgetting with the configured prior as its floor forgets what does not change along
+    with what does: a node that was watched all morning and never had a customer goes back
+    to the prior's one-in-two customer fraction once its evidence has aged.  This is
+    *stabilized forgetting* (Kulhavy and Zarrop, 1993) with the long-run posterior as the
+    distribution forgotten towards: every link's rate starts from ``Gamma(beta_0 r_l,
+    beta_0)`` with ``r_l`` its long-run posterior mean and ``beta_0`` the configured prior's
+    weight, every node's fraction from ``Beta(s p_n, s (1 - p_n))`` with ``p_n`` its long-run
+    posterior mean and ``s = a_0 + b_0``, and the weighted statistics are added to them.
+
+    Parameters
+    ----------
+    long_run : Beliefs
+        The posteriors of every observation unweighted (the paper's).
+    prior : Prior
+        The configured prior: its weights ``beta_0`` and ``a_0 + b_0`` are the anchor's.
+    pedestrians, window_s, customers, non_customers : array_like
+        The age-weighted statistics, shaped as `long_run`'s links and nodes, ``>= 0``.
+
+    Returns
+    -------
+    Beliefs
+
+    Examples
+    --------
+    A link seen at 2 pedestrians a minute all day, quiet in the last few minutes:
+
+    >>> long_run = Beliefs(np.array([121.0]), np.array([3660.0]), np.ones(1), np.ones(1))
+    >>> b = anchored_beliefs(
+    ...     long_run, Prior(1.0, 60.0, 1.0, 1.0),
+    ...     pedestrians=[0.0], window_s=[60.0], customers=[0.0], non_customers=[0.0],
+    ... )
+    >>> round(float(b.link_alpha[0] / b.link_beta[0] * 60), 3)  # half the anchor's 1.984
+    0.992
+    """
+    if not isinstance(long_run, Beliefs):
+        raise ValueError(f"long_run must be an app.engine.Beliefs, got {type(long_run).__name__}")
+    if not isinstance(prior, Prior):
+        raise ValueError(f"prior must be an app.engine.Prior, got {type(prior).__name__}")
+    c = real_array(pedestrians, "pedestrians", shape=long_run.link_alpha.shape, nonnegative=True)
+    w = real_array(window_s, "window_s", shape=c.shape, nonnegative=True)
+    k = real_array(customers, "customers", shape=long_run.node_a.shape, nonnegative=True)
+    m = real_array(non_customers, "non_customers", shape=k.shape, nonnegative=True)
+    beta0 = prior.link_beta
+    weight = prior.fraction_a + prior.fraction_b
+    rate = long_run.link_alpha / long_run.link_beta
+    share = long_run.node_a / (long_run.node_a + long_run.node_b)
+    return Beliefs(
+        link_alpha=beta0 * rate + c,
+        link_beta=beta0 + w,
+        node_a=weight * share + k,
+        node_b=weight * (1.0 - share) + m,
     )

@@ -30,7 +30,7 @@ import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 import numpy as np
 
@@ -459,9 +459,12 @@ def _check_jobs(n_jobs: int, backend: str, scheduler: str | None) -> None:
         raise ValueError("scheduler is only used with backend 'dask'")
 
 
+_Spec = TypeVar("_Spec")
+
+
 def _run_episodes(
-    specs: Sequence[EpisodeSpec],
-    episode_fn: EpisodeFn,
+    specs: Sequence[_Spec],
+    episode_fn: Callable[[_Spec], Mapping[str, Any]],
     *,
     n_jobs: int,
     backend: str,
@@ -892,6 +895,9 @@ def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     sens.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
     sens.add_argument("--scenario", choices=_SCENARIOS, default="paper-campus")
     sens.set_defaults(func=_sensitivity_cli)
+    from sim_client.experiments._drift import add_subcommand as add_drift_subcommand
+
+    add_drift_subcommand(exp_sub)
     again = exp_sub.add_parser(
         "report", help="write the figures and report.md again from DIR/results.json"
     )

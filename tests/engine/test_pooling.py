@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.engine import Beliefs, Prior, pooled_prior
+from app.engine import Beliefs, Prior, anchored_beliefs, pooled_prior
 
 SETTINGS = settings(max_examples=40, deadline=None)
 
@@ -107,3 +107,62 @@ def test_bad_statistics_name_the_field(field: str, value: list[float]) -> None:
         pooled_prior(Prior(), **s)
     with pytest.raises(ValueError, match="prior"):
         pooled_prior(None, **stats([1], [1.0], [0], [0]))  # type: ignore[arg-type]
+
+
+_positive = st.floats(1e-3, 1e4)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    alpha=st.lists(_positive, min_size=1, max_size=6),
+    a=st.lists(_positive, min_size=1, max_size=4),
+    beta0=_positive,
+    weight=st.floats(1e-2, 100.0),
+    seen=st.floats(0.0, 1e6),
+)
+def test_anchored_beliefs_keep_the_long_run_means_without_recent_evidence(
+    alpha: list[float], a: list[float], beta0: float, weight: float, seen: float
+) -> None:
+    """No recent evidence: every mean is the long-run one, at the prior's weight; evidence
+    that is recent only (a long-run equal to it) moves the mean to it as it grows."""
+    n_links, n_nodes = len(alpha), len(a)
+    long_run = Beliefs(
+        np.array(alpha), np.linspace(1.0, 50.0, n_links), np.array(a), np.full(n_nodes, 2.0)
+    )
+    prior = Prior(1.0, beta0, weight / 2, weight / 2)
+    zero_l, zero_n = np.zeros(n_links), np.zeros(n_nodes)
+    b = anchored_beliefs(
+        long_run, prior, pedestrians=zero_l, window_s=zero_l, customers=zero_n, non_customers=zero_n
+    )
+    np.testing.assert_allclose(
+        b.link_alpha / b.link_beta, long_run.link_alpha / long_run.link_beta, rtol=1e-12
+    )
+    np.testing.assert_allclose(b.link_beta, beta0)
+    np.testing.assert_allclose(b.node_a + b.node_b, weight, rtol=1e-12)
+    np.testing.assert_allclose(
+        b.node_a / (b.node_a + b.node_b), long_run.node_a / (long_run.node_a + long_run.node_b)
+    )
+    # Recent evidence at 2 pedestrians a second over `seen` seconds: the mean is the
+    # weighted average of the anchor's and 2, by weight beta0 against seen.
+    b = anchored_beliefs(
+        long_run,
+        prior,
+        pedestrians=np.full(n_links, 2.0 * seen),
+        window_s=np.full(n_links, seen),
+        customers=zero_n,
+        non_customers=zero_n,
+    )
+    anchor = long_run.link_alpha / long_run.link_beta
+    want = (beta0 * anchor + 2.0 * seen) / (beta0 + seen)
+    np.testing.assert_allclose(b.link_alpha / b.link_beta, want, rtol=1e-9)
+
+
+def test_anchored_beliefs_name_a_bad_argument() -> None:
+    long_run = Beliefs.initial(2, 1)
+    ok = {"pedestrians": [0, 0], "window_s": [0, 0], "customers": [0], "non_customers": [0]}
+    with pytest.raises(ValueError, match="long_run"):
+        anchored_beliefs(object(), Prior(), **ok)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="window_s"):
+        anchored_beliefs(long_run, Prior(), **{**ok, "window_s": [0, -1]})
+    with pytest.raises(ValueError, match="customers"):
+        anchored_beliefs(long_run, Prior(), **{**ok, "customers": [0, 0]})

@@ -100,7 +100,8 @@ def test_the_worked_example(database_url: str) -> None:
         post = next(p for p in client.get("/v1/posteriors/links").json() if p["link"] == link)
         assert post["pedestrians"] == pytest.approx(4.0, rel=1e-9)
         assert post["observed_s"] == pytest.approx(10.0, rel=1e-9)
-        assert post["alpha"] == pytest.approx(1.0 + 4.0, rel=1e-9)
+        # On the anchor: the prior's weight (60 s) at the long-run mean (1 + 8) / (60 + 20).
+        assert post["alpha"] == pytest.approx(60.0 * 9.0 / 80.0 + 4.0, rel=1e-9)
         assert post["beta"] == pytest.approx(60.0 + 10.0, rel=1e-9)
         assert post["last_count_time"] == 100.0
         assert client.get("/v1/plan").json()["half_life_s"] == 600.0
