@@ -18,12 +18,12 @@ from app.dashboard.endpoints import router as dashboard_router
 from app.db import create_db_engine, create_session_factory
 from app.dispatching.endpoints import router as dispatch_router
 from app.errors import install_error_handlers
-from app.models import NetworkRecord, ServiceState
+from app.models import NetworkRecord
 from app.network.endpoints import router as network_router
 from app.network.service import load_network
 from app.observability import BodyLimitMiddleware, MetricsMiddleware
 from app.observations.endpoints import router as observations_router
-from app.observations.rebuild import resum_forgetting
+from app.observations.rebuild import resum_forgetting, stored_half_life
 from app.runtime import Runtime
 from app.scenarios import paper_campus_network_data
 from app.settings import Settings
@@ -48,9 +48,7 @@ def _sync_forgetting(runtime: Runtime) -> None:
     s = runtime.settings
     with runtime.session_factory.begin() as session:
         # Locked: replicas starting together take turns, and the later finds the work done.
-        stored = session.scalars(
-            select(ServiceState.half_life_s).where(ServiceState.id == 1).with_for_update()
-        ).one()
+        stored = stored_half_life(session, for_update=True)
         if stored != s.half_life_s:
             batches = resum_forgetting(session, s.horizon_s, s.route_links, s.half_life_s)
             log.info(

@@ -113,7 +113,12 @@ def current_beliefs(
     forgetting = forgetting_of(settings.half_life_s)
     if forgetting is None:
         return exact, long_run
-    recent = store.stats(network_id, net, forgetting=forgetting, at=store.state().clock)
+    clock = store.state().clock
+    recent = exact.forgetting(
+        forgetting,
+        store.forgetting_sums(network_id, from_epoch=forgetting.first_read_epoch(clock)),
+        at=clock,
+    )
     return recent, anchored_beliefs(
         long_run,
         prior,

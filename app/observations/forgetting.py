@@ -36,6 +36,7 @@ __all__ = [
     "Forgetting",
     "add_terms",
     "forgetting_of",
+    "join",
     "split",
 ]
 
@@ -59,6 +60,18 @@ def split(value: int) -> tuple[int, int]:
     (5, 7)
     """
     return value >> _LO_BITS, value & _LO_MASK
+
+
+def join(hi: int, lo: int) -> int:
+    """The sum stored as `hi` and `lo` (:func:`split`'s inverse; `lo` may have grown past 32
+    bits by addition).
+
+    Examples
+    --------
+    >>> join(*split(5 * 2**32 + 7))
+    21474836487
+    """
+    return (hi << _LO_BITS) + lo
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,8 +28,9 @@ from app.models import (
 from app.observations.delta import count_node_windows, resolve
 from app.observations.forgetting import Forgetting, forgetting_of, split
 from app.observations.schemas import read_logged
+from app.store.sql import forgetting_sums
 
-__all__ = ["Rebuild", "rebuild", "resum_forgetting"]
+__all__ = ["Rebuild", "rebuild", "resum_forgetting", "stored_half_life"]
 
 
 @dataclass
@@ -127,27 +128,13 @@ def _replay(
     return out
 
 
-def _stored_decay(session: Session, network_id: int) -> dict[tuple[str, int, int], int]:
-    rows = session.execute(
-        select(
-            ForgettingSum.stat,
-            ForgettingSum.item,
-            ForgettingSum.epoch,
-            ForgettingSum.hi,
-            ForgettingSum.lo,
-        ).where(ForgettingSum.network_id == network_id)
-    )
-    return {(st, i, e): (hi << 32) + lo for st, i, e, hi, lo in rows}
-
-
 def _write_decay(session: Session, network_id: int, decay: Counter[tuple[str, int, int]]) -> None:
     session.execute(delete(ForgettingSum).where(ForgettingSum.network_id == network_id))
     session.add_all(
-        ForgettingSum(
-            network_id=network_id, stat=st, item=i, epoch=e, hi=split(v)[0], lo=split(v)[1]
-        )
+        ForgettingSum(network_id=network_id, stat=st, item=i, epoch=e, hi=hi, lo=lo)
         for (st, i, e), v in sorted(decay.items())
         if v
+        for hi, lo in (split(v),)
     )
 
 
@@ -156,6 +143,13 @@ def _networks(session: Session, route_links: int) -> list[tuple[int, Network]]:
         (record.id, Network.from_dict(json.loads(record.data), route_links=route_links))
         for record in session.scalars(select(NetworkRecord).order_by(NetworkRecord.id))
     ]
+
+
+def stored_half_life(session: Session, *, for_update: bool = False) -> float | None:
+    """The half-life the stored forgetting sums were summed with (None: none are kept);
+    `for_update` locks the row until the transaction ends."""
+    query = select(ServiceState.half_life_s).where(ServiceState.id == 1)
+    return session.scalars(query.with_for_update() if for_update else query).one()
 
 
 def _set_half_life(session: Session, half_life_s: float | None) -> None:
@@ -201,13 +195,10 @@ def rebuild(
     """
     out = Rebuild()
     forgetting = forgetting_of(half_life_s)
-    stored_half_life = session.scalars(
-        select(ServiceState.half_life_s).where(ServiceState.id == 1)
-    ).one()
-    if stored_half_life != half_life_s:
+    kept_for = stored_half_life(session)
+    if kept_for != half_life_s:
         out.differences.append(
-            f"forgetting sums were kept for half-life {stored_half_life}, "
-            f"the setting is {half_life_s}"
+            f"forgetting sums were kept for half-life {kept_for}, the setting is {half_life_s}"
         )
         if fix:
             _set_half_life(session, half_life_s)
@@ -249,7 +240,7 @@ def rebuild(
                     for (n, h), c in r.hails.items()
                 )
         expected_decay = {k: v for k, v in r.decay.items() if v}
-        stored_decay = {k: v for k, v in _stored_decay(session, network_id).items() if v}
+        stored_decay = {(st, i, e): v for st, i, e, v in forgetting_sums(session, network_id) if v}
         if stored_decay != expected_decay:
             keys = sorted(stored_decay.keys() ^ expected_decay.keys()) or sorted(
                 k for k in expected_decay if stored_decay[k] != expected_decay[k]

@@ -202,20 +202,15 @@ class Store(Protocol):
         """Move the clock to at least `event_time`, bump the revisions; returns the clock."""
         ...
 
-    def stats(
-        self,
-        network_id: int,
-        net: Network,
-        *,
-        forgetting: Forgetting | None = None,
-        at: float = 0.0,
-    ) -> Stats:
-        """The network's statistics: exact counts, or with `forgetting` weighted by age at
-        clock `at` (:meth:`Stats.forgetting`)."""
+    def stats(self, network_id: int, net: Network) -> Stats:
+        """The network's statistics, exact counts."""
         ...
 
-    def forgetting_half_life(self) -> float | None:
-        """The half-life the stored forgetting sums were accumulated with (None: none kept)."""
+    def forgetting_sums(
+        self, network_id: int, *, from_epoch: int
+    ) -> list[tuple[str, int, int, int]]:
+        """``(statistic, index, epoch, sum)`` of the network's forgetting sums of epochs from
+        `from_epoch` on (:meth:`Stats.forgetting` weighs them)."""
         ...
 
     # -- vehicles

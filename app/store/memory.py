@@ -18,7 +18,6 @@ import numpy as np
 
 from app.engine import Network
 from app.observations.delta import Delta
-from app.observations.forgetting import Forgetting
 from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
 
 __all__ = ["MemoryStore", "MemoryStores"]
@@ -54,7 +53,6 @@ class _Tables:
     observed_until_us: dict[int, int] = field(default_factory=dict)
     link_last_us: dict[int, int] = field(default_factory=dict)
     decay: Counter[tuple[str, int, int]] = field(default_factory=Counter)
-    half_life_s: float | None = None
     hails: Counter[tuple[int, int]] = field(default_factory=Counter)
     vehicles: dict[str, VehicleRow] = field(default_factory=dict)
     positions: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -174,14 +172,7 @@ class MemoryStore:
         t.fleet_revision += int(fleet_changed)
         return t.clock
 
-    def stats(
-        self,
-        network_id: int,
-        net: Network,
-        *,
-        forgetting: Forgetting | None = None,
-        at: float = 0.0,
-    ) -> Stats:
+    def stats(self, network_id: int, net: Network) -> Stats:
         t = self._t
         ped = np.zeros(net.n_links)
         win = np.zeros(net.n_links)
@@ -202,16 +193,12 @@ class MemoryStore:
         for i, mark in t.observed_until_us.items():
             if mark > 0:
                 node_last[i] = mark / 1e6
-        stats = Stats(ped, win, cus, non, link_last, node_last)
-        if forgetting is None:
-            return stats
-        first = forgetting.first_read_epoch(at)
-        return stats.forgetting(
-            forgetting, ((st, i, e, v) for (st, i, e), v in t.decay.items() if e >= first), at=at
-        )
+        return Stats(ped, win, cus, non, link_last, node_last)
 
-    def forgetting_half_life(self) -> float | None:
-        return self._t.half_life_s
+    def forgetting_sums(
+        self, network_id: int, *, from_epoch: int
+    ) -> list[tuple[str, int, int, int]]:
+        return [(st, i, e, v) for (st, i, e), v in self._t.decay.items() if e >= from_epoch]
 
     def hails(self) -> dict[tuple[int, int], int]:
         """Hails served per (node index, horizon)."""
@@ -347,8 +334,8 @@ class MemoryStore:
 class MemoryStores:
     """Transactions over one set of in-memory tables, holding one network."""
 
-    def __init__(self, network: Network, *, half_life_s: float | None = None) -> None:
-        self._tables = _Tables(network, half_life_s=half_life_s)
+    def __init__(self, network: Network) -> None:
+        self._tables = _Tables(network)
         self._lock = threading.RLock()
 
     @contextmanager

@@ -49,10 +49,10 @@ from app.models import (
     Vehicle,
 )
 from app.observations.delta import Delta
-from app.observations.forgetting import Forgetting, split
+from app.observations.forgetting import join, split
 from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
 
-__all__ = ["Precompiled", "Rows", "SqlStore", "SqlStores"]
+__all__ = ["Precompiled", "Rows", "SqlStore", "SqlStores", "forgetting_sums"]
 
 
 class Precompiled:
@@ -476,6 +476,24 @@ def _plan(row: Any) -> PlanRow:
     )
 
 
+def forgetting_sums(
+    session: Session, network_id: int, *, from_epoch: int | None = None
+) -> list[tuple[str, int, int, int]]:
+    """``(statistic, index, epoch, sum)`` of a network's forgetting sums (of epochs from
+    `from_epoch` on, if given): what :meth:`SqlStore.forgetting_sums` and the log replay's
+    comparison read."""
+    query = select(
+        ForgettingSum.stat,
+        ForgettingSum.item,
+        ForgettingSum.epoch,
+        ForgettingSum.hi,
+        ForgettingSum.lo,
+    ).where(ForgettingSum.network_id == network_id)
+    if from_epoch is not None:
+        query = query.where(ForgettingSum.epoch >= from_epoch)
+    return [(st, i, e, join(hi, lo)) for st, i, e, hi, lo in session.execute(query)]
+
+
 class SqlStore:
     """:class:`app.store.Store` on `session`, whose transaction the caller owns."""
 
@@ -638,14 +656,7 @@ class SqlStore:
         params = {"b_time": event_time, "b_fleet": 1 if fleet_changed else 0}
         return float(_ADVANCE.execute(self._conn, params).scalar_one())
 
-    def stats(
-        self,
-        network_id: int,
-        net: Network,
-        *,
-        forgetting: Forgetting | None = None,
-        at: float = 0.0,
-    ) -> Stats:
+    def stats(self, network_id: int, net: Network) -> Stats:
         ped = np.zeros(net.n_links)
         win = np.zeros(net.n_links)
         link_last = np.full(net.n_links, np.nan)
@@ -671,29 +682,12 @@ class SqlStore:
             cus[i], non[i] = c, n
             if mark > 0:
                 node_last[i] = mark / 1e6
-        stats = Stats(ped, win, cus, non, link_last, node_last)
-        if forgetting is None:
-            return stats
-        rows = self._conn.execute(
-            select(
-                ForgettingSum.stat,
-                ForgettingSum.item,
-                ForgettingSum.epoch,
-                ForgettingSum.hi,
-                ForgettingSum.lo,
-            ).where(
-                ForgettingSum.network_id == network_id,
-                ForgettingSum.epoch >= forgetting.first_read_epoch(at),
-            )
-        )
-        return stats.forgetting(
-            forgetting, ((st, i, e, (hi << 32) + lo) for st, i, e, hi, lo in rows), at=at
-        )
+        return Stats(ped, win, cus, non, link_last, node_last)
 
-    def forgetting_half_life(self) -> float | None:
-        return self.session.scalars(
-            select(ServiceState.half_life_s).where(ServiceState.id == 1)
-        ).one()
+    def forgetting_sums(
+        self, network_id: int, *, from_epoch: int
+    ) -> list[tuple[str, int, int, int]]:
+        return forgetting_sums(self.session, network_id, from_epoch=from_epoch)
 
     # -- vehicles
 

@@ -100,9 +100,7 @@ class InProcessTransport:
         self._data = {"nodes": list(network_data["nodes"]), "links": list(network_data["links"])}
         self._name = str(network_data.get("name", "network"))
         net = Network.from_dict(self._data, route_links=route_links)
-        self._ctx = _Context(
-            self._settings, Metrics(), MemoryStores(net, half_life_s=self._settings.half_life_s)
-        )
+        self._ctx = _Context(self._settings, Metrics(), MemoryStores(net))
         self._dispatcher = Dispatcher(self._ctx, true_counts=true_counts)
         self._versions: dict[str, int] = {}
         self._registered = 0

@@ -34,7 +34,7 @@ class _Memory:
     def __init__(self, settings: Settings, net: Network) -> None:
         self.settings = settings
         self.metrics = Metrics()
-        self.stores = MemoryStores(net, half_life_s=settings.half_life_s)
+        self.stores = MemoryStores(net)
 
 
 def _script(net: Network, seed: int) -> list[tuple[str, dict[str, Any]]]:
