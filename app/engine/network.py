@@ -329,7 +329,9 @@ class Network:
         if street.dtype != np.bool_:
             raise ValueError(f"link_is_street must be boolean, got dtype {street.dtype}")
         if link_ids is None:
-            lids = tuple(f"{ids[o]}->{ids[d]}" for o, d in zip(origin, dest, strict=True))
+            lids = tuple(
+                Network.default_link_id(ids[o], ids[d]) for o, d in zip(origin, dest, strict=True)
+            )
         else:
             lids = tuple(link_ids)
             if len(lids) != n_links:
@@ -404,6 +406,15 @@ class Network:
 
     def __repr__(self) -> str:
         return f"Network(n_nodes={self.n_nodes}, n_links={self.n_links})"
+
+    @staticmethod
+    def default_link_id(origin: str, destination: str) -> str:
+        """The id a link from node `origin` to `destination` gets when it is given none.
+
+        >>> Network.default_link_id("a", "b")
+        'a->b'
+        """
+        return f"{origin}->{destination}"
 
     # Construction from / to the JSON shape.
 
@@ -492,7 +503,7 @@ class Network:
             raw_id = link.get("id") if isinstance(link, Mapping) else None
             if raw_id is not None and not isinstance(raw_id, str):
                 raise ValueError(f"{where}['id'] must be a str, got {raw_id!r}")
-            lid = raw_id if raw_id is not None else f"{o}->{d}"
+            lid = raw_id if raw_id is not None else cls.default_link_id(o, d)
             for role, node_id in (("origin", o), ("destination", d)):
                 if node_id not in ids_seen:
                     raise ValueError(f"link {lid!r} ({where}): unknown {role} node {node_id!r}")
