@@ -1,9 +1,18 @@
 """Request dependencies: the runtime, one transaction per request, and authentication.
 
+Each transaction has one owner.  :data:`StoreDep` is the request's write transaction (committed
+when the path operation returns, else rolled back), :data:`ReadStoreDep` its read-only one;
+services are handed the store and never commit.  Authentication (:data:`AdminDep`,
+:data:`ReaderDep`, :data:`VehicleIdDep`) asks :func:`app.auth.refusal` and reads, when it must,
+in a short read transaction of its own, before the operation's.  :data:`CurrentDep` brings the
+plan and assignments up to date (:meth:`app.dispatching.service.Dispatcher.refresh`, which
+opens its own transactions); declare it before the operation's store, whose transaction then
+begins after it and sees what it wrote.
+
 An operation that may write (or plan and assign, which writes) takes a turn at the runtime's
 write gate with :data:`WriteGateDep` before anything of it runs in the thread pool and keeps
-it until its transaction has ended; :data:`SessionDep` takes one itself.  Declare it before
-any dependency that reads the database, so that no connection is held while waiting.
+it until its transaction has ended; :data:`StoreDep` takes one itself.  Declare it before any
+dependency that reads the database, so that no connection is held while waiting.
 :func:`as_vehicle` does it for a vehicle's write in one call (turn, token check, work and
 commit), through the runtime's group commit, which shares the hop and the transaction between
 the vehicles' writes that arrive together.
@@ -11,30 +20,27 @@ the vehicles' writes that arrive together.
 
 from __future__ import annotations
 
-import hmac
 from collections.abc import AsyncIterator, Callable, Iterator
 from typing import Annotated, TypeVar
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy import select
-from sqlalchemy.orm import Session
 
-from app.errors import Forbidden, NotFound, Unauthorized
-from app.models import Vehicle
+from app.auth import Access, refusal
+from app.dispatching.service import Current, Dispatcher
 from app.runtime import Runtime
-from app.security import hash_token, token_matches
-from app.store.sql import SqlStore
+from app.store import Store
 
 __all__ = [
     "AdminDep",
     "CredentialsDep",
-    "ReadSessionDep",
+    "CurrentDep",
+    "PlanDep",
+    "ReadStoreDep",
     "ReaderDep",
     "RuntimeDep",
-    "SessionDep",
-    "VehicleDep",
-    "VehicleReadDep",
+    "StoreDep",
+    "VehicleIdDep",
     "WriteGateDep",
     "as_vehicle",
     "runtime_of",
@@ -83,107 +89,99 @@ async def write_turn(request: Request, runtime: RuntimeDep) -> AsyncIterator[Non
 WriteGateDep = Annotated[None, Depends(write_turn, scope="function")]
 
 
-def get_session(runtime: RuntimeDep, _turn: WriteGateDep) -> Iterator[Session]:
-    """The request's one transaction: committed when the operation returns, else rolled back.
+def get_store(runtime: RuntimeDep, _turn: WriteGateDep) -> Iterator[Store]:
+    """The request's one write transaction: committed when the operation returns, else
+    rolled back.
 
     Its scope is the path operation function, so the commit happens before the response is
     sent: an acknowledged write is a committed write.  It holds a turn at the write gate.
     """
-    with runtime.session_factory() as session:
-        try:
-            yield session
-            session.commit()
-        except BaseException:
-            session.rollback()
-            raise
+    with runtime.stores.write() as store:
+        yield store
 
 
-SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+StoreDep = Annotated[Store, Depends(get_store, scope="function")]
 
 
-def get_read_session(runtime: RuntimeDep) -> Iterator[Session]:
-    """A read-only transaction for reads (never committed)."""
-    with runtime.read_factory() as session:
-        yield session
+def get_read_store(runtime: RuntimeDep) -> Iterator[Store]:
+    """The request's read-only transaction (never committed)."""
+    with runtime.stores.read() as store:
+        yield store
 
 
-ReadSessionDep = Annotated[Session, Depends(get_read_session, scope="function")]
+ReadStoreDep = Annotated[Store, Depends(get_read_store, scope="function")]
 CredentialsDep = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 
 
-def _is_admin(runtime: Runtime, credentials: HTTPAuthorizationCredentials | None) -> bool:
-    if credentials is None:
-        return False
-    return hmac.compare_digest(
-        credentials.credentials.encode(), runtime.settings.admin_token.get_secret_value().encode()
-    )
+def _token(credentials: HTTPAuthorizationCredentials | None) -> str | None:
+    return None if credentials is None else credentials.credentials
+
+
+def _check(runtime: Runtime, token: str | None, access: Access, vehicle_id: str | None) -> None:
+    """Raise :func:`app.auth.refusal`'s error, reading in a read transaction of its own (opened
+    only if the decision needs a read)."""
+    s = runtime.settings
+    admin_token = s.admin_token.get_secret_value()
+    if access == "admin" or (access == "read" and s.open_reads):
+        error = refusal(token, access, admin_token=admin_token, open_reads=s.open_reads)
+    else:
+        with runtime.stores.read() as store:
+            error = refusal(
+                token,
+                access,
+                admin_token=admin_token,
+                lookup=store,
+                vehicle_id=vehicle_id,
+                open_reads=s.open_reads,
+            )
+    if error is not None:
+        raise error
 
 
 async def require_admin(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
     """An admin token, checked on the event loop (no I/O), before any turn or transaction."""
-    if credentials is None:
-        raise Unauthorized("an admin bearer token is required")
-    if not _is_admin(runtime, credentials):
-        raise Unauthorized("wrong admin token")
+    _check(runtime, _token(credentials), "admin", None)
 
 
 AdminDep = Annotated[None, Depends(require_admin)]
 
 
-def require_vehicle(
-    vehicle_id: str, session: SessionDep, runtime: RuntimeDep, credentials: CredentialsDep
-) -> Vehicle:
-    """The vehicle of the path, authenticated by its own token, in the write transaction."""
-    return _authenticate(vehicle_id, session, runtime, credentials)
+def require_vehicle(vehicle_id: str, runtime: RuntimeDep, credentials: CredentialsDep) -> str:
+    """The path's vehicle id, once its own token was presented."""
+    _check(runtime, _token(credentials), "vehicle", vehicle_id)
+    return vehicle_id
 
 
-def require_vehicle_read(
-    vehicle_id: str, session: ReadSessionDep, runtime: RuntimeDep, credentials: CredentialsDep
-) -> Vehicle:
-    """The vehicle of the path, authenticated by its own token, for reads."""
-    return _authenticate(vehicle_id, session, runtime, credentials)
+VehicleIdDep = Annotated[str, Depends(require_vehicle)]
 
 
-def _authenticate(
-    vehicle_id: str,
-    session: Session,
-    runtime: Runtime,
-    credentials: HTTPAuthorizationCredentials | None,
-) -> Vehicle:
-    if credentials is None:
-        raise Unauthorized("the vehicle's bearer token is required")
-    # No id holds a NUL character, and PostgreSQL refuses one in a query parameter.
-    vehicle = None if "\x00" in vehicle_id else session.get(Vehicle, vehicle_id)
-    if vehicle is not None and token_matches(credentials.credentials, vehicle.token_hash):
-        return vehicle
-    owner = _token_owner(session, credentials.credentials)
-    if owner is not None:
-        raise Forbidden(f"this token belongs to another vehicle, not {vehicle_id!r}")
-    if vehicle is None and _is_admin(runtime, credentials):
-        raise NotFound(f"no vehicle {vehicle_id!r}", field="vehicle_id")
-    raise Unauthorized("wrong vehicle token")
+def require_reader(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
+    """Reads are open unless ``open_reads`` is off; then any admin or vehicle token will do."""
+    _check(runtime, _token(credentials), "read", None)
 
 
-def _vehicle_id(
-    vehicle_id: str,
-    store: SqlStore,
-    runtime: Runtime,
-    credentials: HTTPAuthorizationCredentials | None,
-) -> str:
-    """The id of the path's vehicle if the token is its own (one indexed read), else the error
-    of :func:`_authenticate`."""
-    if credentials is not None and "\x00" not in vehicle_id:
-        stored = store.token_hash(vehicle_id)
-        if stored is not None and token_matches(credentials.credentials, stored):
-            return vehicle_id
-    return _authenticate(vehicle_id, store.session, runtime, credentials).id
+ReaderDep = Annotated[None, Depends(require_reader)]
+
+
+def current(runtime: RuntimeDep, _turn: WriteGateDep) -> Current:
+    """The plan and the assignments brought up to date (they may be computed and stored)."""
+    return Dispatcher(runtime).refresh()
+
+
+def current_plan(runtime: RuntimeDep, _turn: WriteGateDep) -> Current:
+    """The horizon's plan, computed if nobody has (assignments as they are)."""
+    return Dispatcher(runtime).refresh(assign=False)
+
+
+CurrentDep = Annotated[Current, Depends(current)]
+PlanDep = Annotated[Current, Depends(current_plan)]
 
 
 async def as_vehicle(
     runtime: Runtime,
     vehicle_id: str,
     credentials: HTTPAuthorizationCredentials | None,
-    work: Callable[[SqlStore, str], T],
+    work: Callable[[Store, str], T],
 ) -> T:
     """Run ``work(store, vehicle_id)`` in a write transaction, as the path's vehicle.
 
@@ -192,7 +190,7 @@ async def as_vehicle(
     own), the token is checked and `work` runs; the result is returned once the transaction
     has committed.  An error undoes all of this job and nothing of the others.  The turn at
     the write gate is taken for it (:class:`app.errors.Unavailable` when none comes in time):
-    the caller must not hold one already (nor a :data:`SessionDep`).
+    the caller must not hold one already (nor a :data:`StoreDep`).
 
     Parameters
     ----------
@@ -202,7 +200,7 @@ async def as_vehicle(
         The vehicle of the path.
     credentials
         The request's bearer token, if any: the vehicle's own, or the error of
-        :func:`require_vehicle` (401, 403, or 404 for an admin token and an unknown vehicle).
+        :func:`app.auth.refusal` (401, 403, or 404 for an admin token and an unknown vehicle).
     work
         What to do in the transaction; it must not commit.
 
@@ -211,34 +209,15 @@ async def as_vehicle(
     T
         What `work` returned, once committed.
     """
+    token = _token(credentials)
+    admin_token = runtime.settings.admin_token.get_secret_value()
 
-    def job(store: SqlStore) -> T:
-        return work(store, _vehicle_id(vehicle_id, store, runtime, credentials))
+    def job(store: Store) -> T:
+        error = refusal(
+            token, "vehicle", admin_token=admin_token, lookup=store, vehicle_id=vehicle_id
+        )
+        if error is not None:
+            raise error
+        return work(store, vehicle_id)
 
     return await runtime.group_commit.run(job)
-
-
-def _token_owner(session: Session, token: str) -> Vehicle | None:
-    return session.scalars(select(Vehicle).where(Vehicle.token_hash == hash_token(token))).first()
-
-
-VehicleDep = Annotated[Vehicle, Depends(require_vehicle)]
-VehicleReadDep = Annotated[Vehicle, Depends(require_vehicle_read)]
-
-
-def require_reader(
-    runtime: RuntimeDep, session: ReadSessionDep, credentials: CredentialsDep
-) -> None:
-    """Reads are open unless ``open_reads`` is off; then any admin or vehicle token will do."""
-    if runtime.settings.open_reads:
-        return
-    if credentials is None:
-        raise Unauthorized("a bearer token is required to read")
-    if (
-        not _is_admin(runtime, credentials)
-        and _token_owner(session, credentials.credentials) is None
-    ):
-        raise Unauthorized("wrong token")
-
-
-ReaderDep = Annotated[None, Depends(require_reader)]

@@ -17,16 +17,14 @@ import asyncio
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import anyio.to_thread
 from anyio.lowlevel import RunVar
-from sqlalchemy.orm import Session, sessionmaker
 
-from app.store.sql import SqlStore
-
-if TYPE_CHECKING:
-    from app.runtime import WriteGate
+from app.engine._validation import integer
+from app.store.sql import SqlStore, SqlStores
+from app.write_gate import WriteGate
 
 __all__ = ["GroupCommit"]
 
@@ -56,10 +54,8 @@ class GroupCommit:
     gate
         The write gate: a drainer holds a turn while its transaction is open, so groups share
         the writer with every other write of the service.  At most ``gate.slots`` drainers run.
-    session_factory
-        Opens the write transactions.
-    networks
-        The runtime's network cache, for the :class:`app.store.sql.SqlStore` of each group.
+    stores
+        The database the transactions are opened on.
     max_group
         The most jobs in one transaction; 1 gives every job its own (no savepoints).
 
@@ -72,17 +68,13 @@ class GroupCommit:
     def __init__(
         self,
         gate: WriteGate,
-        session_factory: sessionmaker[Session],
-        networks: Any,
+        stores: SqlStores,
         *,
         max_group: int,
     ) -> None:
-        if isinstance(max_group, bool) or not isinstance(max_group, int) or max_group < 1:
-            raise ValueError(f"max_group must be a positive integer, got {max_group!r}")
         self.gate = gate
-        self.max_group = max_group
-        self._session_factory = session_factory
-        self._networks = networks
+        self.max_group = integer(max_group, "max_group", low=1, allow_numpy=False)
+        self._stores = stores
         self._state: RunVar[_LoopState] = RunVar(f"hailfleet_group_commit_{id(self)}")
 
     def _loop_state(self) -> _LoopState:
@@ -148,8 +140,8 @@ class GroupCommit:
     def _commit(self, group: list[_Queued[Any]]) -> list[tuple[bool, Any]]:
         """Run `group` in one transaction (on a worker thread); (ok, result or error) each."""
         outcomes: list[tuple[bool, Any]] = []
-        with self._session_factory() as session:
-            store = SqlStore(session, self._networks)
+        with self._stores.session_factory() as session:
+            store = self._stores.on(session)
             try:
                 if len(group) == 1:
                     outcomes.append(_attempt(group[0].job, store))

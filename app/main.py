@@ -10,15 +10,12 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.responses import PlainTextResponse, RedirectResponse
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
-from sqlalchemy import select
 
 from app import migrate
 from app.dashboard.endpoints import page_router as dashboard_page_router
 from app.dashboard.endpoints import router as dashboard_router
-from app.db import create_db_engine, create_session_factory
 from app.dispatching.endpoints import router as dispatch_router
 from app.errors import install_error_handlers
-from app.models import NetworkRecord
 from app.network.endpoints import router as network_router
 from app.network.service import load_network
 from app.observability import BodyLimitMiddleware, MetricsMiddleware
@@ -36,17 +33,18 @@ log = logging.getLogger("hailfleet")
 
 
 def _load_default_network(runtime: Runtime) -> None:
-    with runtime.session_factory.begin() as session:
-        if session.scalars(select(NetworkRecord).where(NetworkRecord.current)).first() is None:
+    with runtime.stores.write() as store:
+        if not store.has_network():
             data = paper_campus_network_data(runtime.settings.network_seed)
-            load_network(session, runtime, {**data, "name": "paper-campus"})
+            load_network(store, runtime.settings, {**data, "name": "paper-campus"})
             log.info("loaded the default paper-campus network")
 
 
 def _sync_forgetting(runtime: Runtime) -> None:
     """Sum the forgetting sums again if they were kept for another half-life (or none)."""
     s = runtime.settings
-    with runtime.session_factory.begin() as session:
+    with runtime.stores.write() as store:
+        session = store.session
         # Locked: replicas starting together take turns, and the later finds the work done.
         stored = stored_half_life(session, for_update=True)
         if stored != s.half_life_s:
@@ -62,11 +60,7 @@ def _sync_forgetting(runtime: Runtime) -> None:
 def create_app(settings: Settings | None = None, *, migrate_on_start: bool = True) -> FastAPI:
     """The FastAPI application for `settings` (read from the environment when omitted)."""
     settings = settings or Settings()
-    engine = create_db_engine(settings.database_url)
-    reader = create_db_engine(settings.database_url, writer=False)
-    runtime = Runtime(
-        settings, engine, create_session_factory(engine), create_session_factory(reader)
-    )
+    runtime = Runtime.create(settings)
     metrics = runtime.metrics
 
     @asynccontextmanager
@@ -86,8 +80,7 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
                 settings.admin_token.get_secret_value(),
             )
         yield
-        engine.dispose()
-        reader.dispose()
+        runtime.stores.dispose()
 
     app = FastAPI(
         title="Hailfleet dispatcher",

@@ -190,7 +190,7 @@ class _Campaign:
             self.refresh_ids()
 
     def _snapshot(self) -> tuple[Any, ...]:
-        with self.runtime.read_factory() as session:
+        with self.runtime.stores.read_factory() as session:
             return _snapshot(session)
 
     # -- the phases -------------------------------------------------------------------
@@ -294,7 +294,7 @@ def test_no_generated_request_gets_a_server_error(sqlite_url: str) -> None:
 
         # `hailfleet db rebuild --check`: the stored statistics are what the log implies.
         runtime = app.state.runtime
-        with runtime.session_factory() as session:
+        with runtime.stores.session_factory() as session:
             replay = rebuild(session, settings_.horizon_s, settings_.route_links, fix=False)
             batches = session.scalar(select(func.count()).select_from(Batch))
             networks = session.scalar(select(func.count()).select_from(NetworkRecord))
@@ -318,7 +318,7 @@ def _target(client: TestClient, label: str) -> tuple[str, str, dict[str, str]]:
 
 def _db(client: TestClient) -> tuple[Any, ...]:
     runtime: Runtime = client.app.state.runtime  # type: ignore[attr-defined]
-    with runtime.read_factory() as session:
+    with runtime.stores.read_factory() as session:
         return _snapshot(session)
 
 

@@ -17,8 +17,8 @@ from app.errors import Invalid, Unavailable
 from app.group_commit import GroupCommit
 from app.main import create_app
 from app.models import Vehicle
-from app.runtime import NetworkCache, WriteGate
-from app.store.sql import SqlStore
+from app.store.sql import SqlStore, SqlStores
+from app.write_gate import WriteGate
 from tests.conftest import make_settings
 
 
@@ -34,7 +34,9 @@ def _group_commit(
 ) -> GroupCommit:
     bind = factory.kw["bind"]
     gate = WriteGate(writer_slots(bind), timeout=timeout)
-    return GroupCommit(gate, factory, NetworkCache(5), max_group=max_group)
+    stores = SqlStores(bind, bind, route_links=5)
+    stores.session_factory = factory  # the test's sessions (some break on purpose)
+    return GroupCommit(gate, stores, max_group=max_group)
 
 
 def _names(factory: sessionmaker[Session]) -> list[str]:
@@ -88,7 +90,7 @@ def test_max_group_is_validated() -> None:
     gate = WriteGate(1, timeout=1.0)
     for bad in (0, -1, True, 1.5):
         with pytest.raises(ValueError, match="max_group"):
-            GroupCommit(gate, sessionmaker(), None, max_group=bad)  # type: ignore[arg-type]
+            GroupCommit(gate, None, max_group=bad)  # type: ignore[arg-type]
 
 
 def test_jobs_that_wait_together_commit_together_and_fail_alone(
@@ -214,9 +216,9 @@ def test_a_cancelled_request_s_job_still_commits(sqlite_url: str) -> None:
 def test_transactions_are_shared_only_on_sqlite(database_url: str) -> None:
     app = create_app(make_settings(database_url), migrate_on_start=False)
     runtime = app.state.runtime
-    shared = runtime.engine.dialect.name == "sqlite"
+    shared = runtime.stores.dialect == "sqlite"
     assert runtime.group_commit.max_group == (runtime.settings.group_commit_max if shared else 1)
-    runtime.engine.dispose()
+    runtime.stores.dispose()
 
 
 def test_a_job_queued_as_the_last_drainer_finishes_still_runs(sqlite_url: str) -> None:

@@ -12,13 +12,12 @@ import pytest
 import sqlalchemy.exc
 from fastapi import Depends, FastAPI
 from fastapi.testclient import TestClient
-from sqlalchemy import text
 
 from app.db import create_db_engine, writer_slots
-from app.deps import SessionDep, WriteGateDep, write_turn
+from app.deps import StoreDep, WriteGateDep, write_turn
 from app.errors import RETRY_AFTER_S, Unavailable
 from app.main import create_app
-from app.runtime import WriteGate
+from app.write_gate import WriteGate
 from tests.conftest import make_settings
 
 # The same dependency again, but not shared through the request's dependency cache.
@@ -96,8 +95,8 @@ def test_a_request_takes_one_turn_however_often_it_asks(
     app, client = gated_app
 
     @app.get("/twice")
-    def twice(_a: WriteGateDep, session: SessionDep, _b: UncachedTurn) -> int:
-        return int(session.execute(text("SELECT 1")).scalar_one())
+    def twice(_a: WriteGateDep, store: StoreDep, _b: UncachedTurn) -> int:
+        return 1 if store.state().revision >= 0 else 0
 
     for _ in range(3):  # and gives it back each time
         r = client.get("/twice")

@@ -14,7 +14,7 @@ from fastapi.responses import Response
 
 from app.dashboard import service
 from app.dashboard.schemas import FleetVehiclePublic, HailsPublic
-from app.deps import ReaderDep, ReadSessionDep, RuntimeDep
+from app.deps import ReaderDep, ReadStoreDep, RuntimeDep
 from app.errors import NotFound, Unauthorized, responses
 
 __all__ = ["ASSETS", "page_router", "router"]
@@ -36,22 +36,20 @@ def _asset(name: str) -> Response:
 
 
 @router.get("/fleet", response_model=list[FleetVehiclePublic], responses=responses(Unauthorized))
-def read_fleet_orders(
-    session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep
-) -> list[FleetVehiclePublic]:
+def read_fleet_orders(_reader: ReaderDep, store: ReadStoreDep) -> list[FleetVehiclePublic]:
     """Every vehicle's last reported state with its order as last stored (for dashboards)."""
-    return service.fleet(session, runtime)
+    return service.fleet(store)
 
 
 @router.get("/hails", response_model=list[HailsPublic], responses=responses(Unauthorized))
 def read_hails(
-    session: ReadSessionDep,
-    runtime: RuntimeDep,
     _reader: ReaderDep,
+    store: ReadStoreDep,
+    runtime: RuntimeDep,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 288,
 ) -> list[HailsPublic]:
     """Hails served per planning horizon, summed over the nodes: the latest `limit` horizons."""
-    return service.hails_per_horizon(session, runtime, limit=limit)
+    return service.hails_per_horizon(store, runtime.settings.horizon_s, limit=limit)
 
 
 @page_router.get("/dashboard")

@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import json
-
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session
-
 from app.dashboard.schemas import FleetVehiclePublic, HailsPublic
 from app.engine import Network
-from app.models import Assignment, HailCount, Vehicle
-from app.runtime import Runtime
+from app.engine._validation import integer
+from app.store import Store
 
 __all__ = ["fleet", "hails_per_horizon"]
 
 
-def _names(indices: list[int], ids: tuple[str, ...]) -> list[str]:
+def _names(indices: tuple[int, ...], ids: tuple[str, ...]) -> list[str]:
     return [ids[i] for i in indices if 0 <= i < len(ids)]
 
 
@@ -25,41 +20,36 @@ def _node(index: int | None, net: Network) -> str | None:
     return net.node_ids[index]
 
 
-def fleet(session: Session, runtime: Runtime) -> list[FleetVehiclePublic]:
+def fleet(store: Store) -> list[FleetVehiclePublic]:
     """Every vehicle with its last reported state and its order as last stored.
 
     Parameters
     ----------
-    session : Session
+    store : Store
         A read-only transaction.
-    runtime : Runtime
-        The service runtime (for the current network).
 
     Returns
     -------
     list of FleetVehiclePublic
         Ordered by vehicle id; a vehicle with no stored order is ``idle``.
     """
-    _record, net = runtime.networks.current(session)
-    rows = session.execute(
-        select(Vehicle, Assignment)
-        .outerjoin(Assignment, Assignment.vehicle_id == Vehicle.id)
-        .order_by(Vehicle.id)
-    )
+    _network_id, net = store.current_network()
+    orders = store.orders()
     out: list[FleetVehiclePublic] = []
-    for vehicle, order in rows:
+    for vehicle in store.fleet():
+        order = orders.get(vehicle.id)
         out.append(
             FleetVehiclePublic(
                 id=vehicle.id,
                 name=vehicle.name,
-                state="serving" if vehicle.state == "serving" else "free",
+                state=vehicle.state,
                 node=_node(vehicle.node_index, net),
                 x=vehicle.x,
                 y=vehicle.y,
                 state_time=vehicle.state_time,
                 kind=order.kind if order is not None else "idle",
                 target=_node(order.node_index, net) if order is not None else None,
-                route=_names(json.loads(order.route), net.link_ids) if order is not None else [],
+                route=_names(order.route, net.link_ids) if order is not None else [],
                 horizon=order.horizon if order is not None else None,
                 version=order.version if order is not None else 0,
             )
@@ -67,15 +57,15 @@ def fleet(session: Session, runtime: Runtime) -> list[FleetVehiclePublic]:
     return out
 
 
-def hails_per_horizon(session: Session, runtime: Runtime, *, limit: int = 288) -> list[HailsPublic]:
+def hails_per_horizon(store: Store, horizon_s: float, *, limit: int = 288) -> list[HailsPublic]:
     """Hails served per planning horizon on the current network, the latest `limit` horizons.
 
     Parameters
     ----------
-    session : Session
+    store : Store
         A read-only transaction.
-    runtime : Runtime
-        The service runtime (for the current network and the horizon length).
+    horizon_s : float
+        The planning horizon, in seconds.
     limit : int, optional
         How many horizons at most (the latest ones), at least 1.
 
@@ -84,19 +74,9 @@ def hails_per_horizon(session: Session, runtime: Runtime, *, limit: int = 288) -
     list of HailsPublic
         The horizons with hails recorded, oldest first.
     """
-    if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
-        raise ValueError(f"limit must be a positive integer, not {limit!r}")
-    record, _net = runtime.networks.current(session)
-    total = func.sum(HailCount.served)
-    rows = session.execute(
-        select(HailCount.horizon, total)
-        .where(HailCount.network_id == record.id)
-        .group_by(HailCount.horizon)
-        .order_by(HailCount.horizon.desc())
-        .limit(limit)
-    ).all()
-    horizon_s = runtime.settings.horizon_s
+    limit = integer(limit, "limit", low=1)
+    network_id, _net = store.current_network()
     return [
-        HailsPublic(horizon=int(h), horizon_start=int(h) * horizon_s, served=int(n or 0))
-        for h, n in reversed(rows)
+        HailsPublic(horizon=h, horizon_start=h * horizon_s, served=n)
+        for h, n in store.hails_per_horizon(network_id, limit=limit)
     ]

@@ -2,24 +2,16 @@
 
 from __future__ import annotations
 
-from sqlalchemy import select
-from sqlalchemy.orm import Session
-
 from app.dispatching.schemas import CounterPublic
-from app.models import HailCount
-from app.runtime import Runtime
+from app.store import Store
 
 __all__ = ["hails"]
 
 
-def hails(session: Session, runtime: Runtime) -> list[CounterPublic]:
-    record, net = runtime.networks.current(session)
-    rows = session.scalars(
-        select(HailCount)
-        .where(HailCount.network_id == record.id)
-        .order_by(HailCount.horizon, HailCount.node_index)
-    )
+def hails(store: Store) -> list[CounterPublic]:
+    """Hails served on the current network, by horizon then node."""
+    network_id, net = store.current_network()
     return [
         CounterPublic(node=net.node_ids[r.node_index], horizon=r.horizon, served=r.served)
-        for r in rows
+        for r in store.hails(network_id)
     ]

@@ -6,7 +6,15 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from app.deps import ReaderDep, ReadSessionDep, RuntimeDep, VehicleReadDep, WriteGateDep
+from app.deps import (
+    CurrentDep,
+    PlanDep,
+    ReaderDep,
+    ReadStoreDep,
+    RuntimeDep,
+    VehicleIdDep,
+    WriteGateDep,
+)
 from app.dispatching import counters
 from app.dispatching.schemas import (
     AssignmentPublic,
@@ -18,9 +26,11 @@ from app.dispatching.schemas import (
 )
 from app.dispatching.service import Dispatcher
 from app.errors import Forbidden, NotFound, Unauthorized, Unavailable, responses
-from app.store.sql import SqlStore
 
 router = APIRouter(prefix="/v1", tags=["dispatch"])
+
+# The reads that plan declare their turn, then authentication, then CurrentDep or PlanDep,
+# and their store last: its transaction begins after the plan was brought up to date.
 
 
 @router.get(
@@ -29,36 +39,46 @@ router = APIRouter(prefix="/v1", tags=["dispatch"])
     responses=responses(Unauthorized, Forbidden, NotFound, Unavailable),
 )
 def read_assignment(
-    vehicle_id: str, _turn: WriteGateDep, vehicle: VehicleReadDep, runtime: RuntimeDep
+    _turn: WriteGateDep,
+    vehicle_id: VehicleIdDep,
+    current: CurrentDep,
+    store: ReadStoreDep,
+    runtime: RuntimeDep,
 ) -> AssignmentPublic:
     """The vehicle's current order: wait at a node, drive a route, or serve."""
-    return Dispatcher(runtime).assignment(vehicle.id)
+    return Dispatcher(runtime).assignment(store, current, vehicle_id)
 
 
 @router.get("/plan", response_model=PlanPublic, responses=responses(Unauthorized, Unavailable))
-def read_plan(_turn: WriteGateDep, runtime: RuntimeDep, _reader: ReaderDep) -> PlanPublic:
+def read_plan(
+    _turn: WriteGateDep,
+    _reader: ReaderDep,
+    current: PlanDep,
+    store: ReadStoreDep,
+    runtime: RuntimeDep,
+) -> PlanPublic:
     """The current horizon's plan (computed if it is not yet)."""
-    return Dispatcher(runtime).plan()
+    return Dispatcher(runtime).plan(store, current)
 
 
 @router.get(
     "/posteriors/links", response_model=list[LinkPosteriorPublic], responses=responses(Unauthorized)
 )
 def read_link_posteriors(
-    session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep
+    _reader: ReaderDep, store: ReadStoreDep, runtime: RuntimeDep
 ) -> list[LinkPosteriorPublic]:
     """Every link's pedestrian-rate posterior."""
-    return Dispatcher(runtime).link_posteriors(SqlStore(session, runtime.networks))
+    return Dispatcher(runtime).link_posteriors(store)
 
 
 @router.get(
     "/posteriors/nodes", response_model=list[NodePosteriorPublic], responses=responses(Unauthorized)
 )
 def read_node_posteriors(
-    session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep
+    _reader: ReaderDep, store: ReadStoreDep, runtime: RuntimeDep
 ) -> list[NodePosteriorPublic]:
     """Every node's rate and customer-fraction posterior and expected customers per horizon."""
-    return Dispatcher(runtime).node_posteriors(SqlStore(session, runtime.networks))
+    return Dispatcher(runtime).node_posteriors(store)
 
 
 @router.get(
@@ -68,18 +88,16 @@ def read_node_posteriors(
 )
 def read_forecast(
     node_id: str,
-    session: ReadSessionDep,
-    runtime: RuntimeDep,
     _reader: ReaderDep,
+    store: ReadStoreDep,
+    runtime: RuntimeDep,
     max_count: Annotated[int, Query(ge=0, le=1000)] = 20,
 ) -> ForecastPublic:
     """The node's predictive distribution of customers over one horizon."""
-    return Dispatcher(runtime).forecast(SqlStore(session, runtime.networks), node_id, max_count)
+    return Dispatcher(runtime).forecast(store, node_id, max_count)
 
 
 @router.get("/counters", response_model=list[CounterPublic], responses=responses(Unauthorized))
-def read_counters(
-    session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep
-) -> list[CounterPublic]:
+def read_counters(_reader: ReaderDep, store: ReadStoreDep) -> list[CounterPublic]:
     """Hails served per node and horizon."""
-    return counters.hails(session, runtime)
+    return counters.hails(store)

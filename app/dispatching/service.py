@@ -2,17 +2,23 @@
 
 A plan is computed once per horizon (``floor(clock / horizon_s)``) with the configured planner;
 within a horizon, assignments are recomputed whenever the fleet changes (a vehicle leaves to
-serve, becomes free, moves), refilling vacated slots.  Planning runs in its own short
-transactions, not the request's: a plan row is first *claimed* (its unique key makes the claim
-atomic), so two workers never compute the same horizon.
+serve, becomes free, moves), refilling vacated slots.
+
+Every method of :class:`Dispatcher` works in the store it is given, whose transaction the
+caller owns, except one: :meth:`Dispatcher.refresh` brings the plan and the assignments up to
+date in short transactions of its own.  A plan row is first *claimed* (its unique key makes
+the claim atomic) and the claim committed, so that two workers never compute the same horizon;
+the computation and the assignments follow in transactions of their own.  Callers refresh
+first, then read the answer in their own transaction.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
-from dataclasses import asdict
+from collections import defaultdict
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -46,17 +52,20 @@ from app.engine import (
     planning_prior,
 )
 from app.errors import Invalid, NotFound
-from app.observations.forgetting import forgetting_of
+from app.observations.forgetting import Forgetting, forgetting_of
 from app.settings import Settings
 from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
+from app.vocabulary import ORDER_OF_ASSIGNMENT, OrderKind
 
 __all__ = [
+    "Current",
     "Dispatcher",
     "beliefs_of",
     "current_beliefs",
     "derived_prior",
     "evidence_times",
     "fit_plan",
+    "forgotten",
     "hail_of",
     "planner_prior",
     "prior_of",
@@ -114,7 +123,8 @@ def current_beliefs(
     if forgetting is None:
         return exact, long_run
     clock = store.state().clock
-    recent = exact.forgetting(
+    recent = forgotten(
+        exact,
         forgetting,
         store.forgetting_sums(network_id, from_epoch=forgetting.first_read_epoch(clock)),
         at=clock,
@@ -126,6 +136,43 @@ def current_beliefs(
         window_s=recent.window_s,
         customers=recent.customers,
         non_customers=recent.non_customers,
+    )
+
+
+def forgotten(
+    stats: Stats, forgetting: Forgetting, sums: Iterable[tuple[str, int, int, int]], *, at: float
+) -> Stats:
+    """`stats` with its four sums weighted by age at clock `at`, from the stored forgetting sums.
+
+    Parameters
+    ----------
+    stats
+        The exact statistics (their latest event times are kept).
+    forgetting
+        The half-life the sums were accumulated with.
+    sums
+        ``(statistic, index, epoch, sum)`` rows (:mod:`app.observations.forgetting`);
+        a statistic of an index without rows weighs 0.
+    at
+        The service's clock.
+    """
+    by_key: defaultdict[tuple[str, int], list[tuple[int, int]]] = defaultdict(list)
+    for stat, index, epoch, value in sums:
+        by_key[(stat, index)].append((epoch, value))
+    out = {
+        "pedestrians": np.zeros_like(stats.pedestrians),
+        "window_us": np.zeros_like(stats.window_s),
+        "customers": np.zeros_like(stats.customers),
+        "non_customers": np.zeros_like(stats.non_customers),
+    }
+    for (stat, index), pairs in by_key.items():
+        out[stat][index] = forgetting.weighted(pairs, at=at)
+    return replace(
+        stats,
+        pedestrians=out["pedestrians"],
+        window_s=out["window_us"] / 1e6,
+        customers=out["customers"],
+        non_customers=out["non_customers"],
     )
 
 
@@ -222,6 +269,16 @@ def fit_plan(
     return want
 
 
+@dataclass(frozen=True, slots=True)
+class Current:
+    """What :meth:`Dispatcher.refresh` made current: the horizon's plan, on which network."""
+
+    plan: PlanRow
+    network_id: int
+    net: Network
+    horizon: int
+
+
 class Dispatcher:
     """Plans, assignments and the posterior reads, over any :class:`app.store.Stores`.
 
@@ -247,7 +304,7 @@ class Dispatcher:
     def current_horizon(self, store: Store) -> int:
         return math.floor(store.state().clock / self.horizon_s)
 
-    def ensure_plan(self) -> tuple[PlanRow, int, Network, int]:
+    def _ensure_plan(self) -> tuple[PlanRow, int, Network, int]:
         """The current horizon's plan, computing it if nobody has."""
         while True:
             with self.stores.read() as store:
@@ -408,18 +465,17 @@ class Dispatcher:
         )
         for i, v in enumerate(placed):
             assert result is not None
-            kind = result.kind[i]
-            old = orders.get(v.id)
-            new: tuple[str, int | None, tuple[int, ...]]
-            if kind == "wait":
-                new = ("wait", int(result.slot[i]), ())
-            elif kind == "serve":
-                new = ("serve", None, ())
-            elif kind == "continue":
+            kind = ORDER_OF_ASSIGNMENT[result.kind[i]]
+            new: tuple[OrderKind, int | None, tuple[int, ...]]
+            if kind is None:
                 continue  # the order it is driving stands, horizon and version unchanged
+            if kind == "wait":
+                new = (kind, int(result.slot[i]), ())
+            elif kind == "route":
+                new = (kind, None, tuple(int(x) for x in net.routes[result.route[i]]))
             else:
-                new = ("route", None, tuple(int(x) for x in net.routes[result.route[i]]))
-            self._store(store, v.id, horizon, new, old)
+                new = (kind, None, ())
+            self._store(store, v.id, horizon, new, orders.get(v.id))
         for v in vehicles:
             if v.node_index is None:
                 self._store(store, v.id, horizon, ("idle", None, ()), orders.get(v.id))
@@ -430,7 +486,7 @@ class Dispatcher:
         store: Store,
         vehicle_id: str,
         horizon: int,
-        new: tuple[str, int | None, tuple[int, ...]],
+        new: tuple[OrderKind, int | None, tuple[int, ...]],
         old: OrderRow | None,
     ) -> None:
         kind, node, route = new
@@ -439,9 +495,17 @@ class Dispatcher:
         elif (old.horizon, old.kind, old.node_index, old.route) != (horizon, kind, node, route):
             store.put_order(OrderRow(vehicle_id, horizon, kind, node, route, old.version + 1))
 
-    def refresh(self) -> tuple[Network, int]:
-        """Make the stored assignments current: plan for this horizon, fleet changes applied."""
-        plan, network_id, net, horizon = self.ensure_plan()
+    def refresh(self, *, assign: bool = True) -> Current:
+        """Make the plan and the stored assignments current, in transactions of its own.
+
+        The one method that opens transactions (the plan claim must be committed before the
+        plan is computed, for other workers to see it): the horizon's plan is computed if
+        nobody has, and with `assign` the fleet's changes since the last assignment are
+        applied.  Read the result afterwards, in a transaction begun after this returns.
+        """
+        plan, network_id, net, horizon = self._ensure_plan()
+        if not assign:
+            return Current(plan, network_id, net, horizon)
         with self.stores.read() as store:
             state = store.state()
             stale = state.assigned_revision != state.fleet_revision or (
@@ -460,32 +524,30 @@ class Dispatcher:
                     )
                     vehicles = np.array(plan.vehicles, dtype=np.int64)
                     self._assign(store, net, beliefs, vehicles, horizon)
-        return net, horizon
+        return Current(plan, network_id, net, horizon)
 
-    def assignment(self, vehicle_id: str) -> AssignmentPublic:
-        """The vehicle's current order."""
-        net, horizon = self.refresh()
-        with self.stores.read() as store:
-            order = store.order(vehicle_id)
-            if order is None and store.vehicle(vehicle_id) is None:
-                raise NotFound(f"no vehicle {vehicle_id!r}", field="vehicle_id")
-            return self._public(vehicle_id, order, horizon, net)
+    def assignment(self, store: Store, current: Current, vehicle_id: str) -> AssignmentPublic:
+        """The vehicle's order as stored (current once :meth:`refresh` returned `current`)."""
+        order = store.order(vehicle_id)
+        if order is None and store.vehicle(vehicle_id) is None:
+            raise NotFound(f"no vehicle {vehicle_id!r}", field="vehicle_id")
+        return self._public(vehicle_id, order, current.horizon, current.net)
 
-    def assignments(self, *, known: Mapping[str, int] | None = None) -> list[AssignmentPublic]:
-        """Every vehicle's current order, by vehicle id.
+    def assignments(
+        self, store: Store, current: Current, *, known: Mapping[str, int] | None = None
+    ) -> list[AssignmentPublic]:
+        """Every vehicle's order as stored, by vehicle id.
 
         With `known` (vehicle id -> version), only the orders whose version differs.
         """
-        net, horizon = self.refresh()
-        with self.stores.read() as store:
-            orders = store.orders()
-            out = []
-            for v in store.vehicles():
-                o = orders.get(v.id)
-                if known is not None and known.get(v.id) == (0 if o is None else o.version):
-                    continue
-                out.append(self._public(v.id, o, horizon, net))
-            return out
+        orders = store.orders()
+        out = []
+        for v in store.vehicles():
+            o = orders.get(v.id)
+            if known is not None and known.get(v.id) == (0 if o is None else o.version):
+                continue
+            out.append(self._public(v.id, o, current.horizon, current.net))
+        return out
 
     def _public(
         self, vehicle_id: str, order: OrderRow | None, horizon: int, net: Network
@@ -504,12 +566,12 @@ class Dispatcher:
             version=order.version,
         )
 
-    def plan(self) -> PlanPublic:
-        plan, network_id, net, horizon = self.ensure_plan()
+    def plan(self, store: Store, current: Current) -> PlanPublic:
+        """The plan `current` holds, with the priors it was planned under."""
+        plan, net, horizon = current.plan, current.net, current.horizon
         pooled = None
         if self.planner in POOLED_PLANNERS:
-            with self.stores.read() as store:
-                stats = store.stats(network_id, net)
+            stats = store.stats(current.network_id, net)
             prior = planner_prior(self.ctx.settings, self.planner, net, stats)
             pooled = PriorPublic(**asdict(prior))
         counts = plan.vehicles

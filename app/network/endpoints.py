@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from app.deps import AdminDep, ReaderDep, ReadSessionDep, RuntimeDep, SessionDep
+from app.deps import AdminDep, ReaderDep, ReadStoreDep, RuntimeDep, StoreDep
 from app.errors import TooLarge, Unauthorized, Unavailable, responses
 from app.network import service
 from app.network.schemas import NetworkCreate, NetworkPublic
@@ -13,10 +13,9 @@ router = APIRouter(prefix="/v1/network", tags=["network"])
 
 
 @router.get("", response_model=NetworkPublic, responses=responses(Unauthorized))
-def read_network(session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep) -> NetworkPublic:
+def read_network(_reader: ReaderDep, store: ReadStoreDep) -> NetworkPublic:
     """The current network."""
-    record, _net = runtime.networks.current(session)
-    return service.public(record)
+    return service.public(store.network_row())
 
 
 @router.put(
@@ -25,7 +24,7 @@ def read_network(session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDe
     responses=responses(Unauthorized, TooLarge, Unavailable),
 )
 def load_network(
-    body: NetworkCreate, _admin: AdminDep, session: SessionDep, runtime: RuntimeDep
+    body: NetworkCreate, _admin: AdminDep, store: StoreDep, runtime: RuntimeDep
 ) -> NetworkPublic:
     """Load a network (admin): validated by the engine, it replaces the current one."""
-    return service.public(service.load_network(session, runtime, body))
+    return service.public(service.load_network(store, runtime.settings, body))

@@ -11,43 +11,16 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 
 from app.engine import Network
 from app.errors import Invalid
 from app.observations.forgetting import Forgetting, add_terms
 from app.observations.schemas import BatchCreate
-from app.observations.windows import NodeWindow, count_windows
+from app.observations.windows import count_windows
+from app.store.delta import Delta, NodeWindow
+from app.vocabulary import VehicleState
 
-__all__ = ["Delta", "count_node_windows", "resolve"]
-
-
-@dataclass
-class Delta:
-    """Integer increments of the statistics, keyed by link or node index (time in us)."""
-
-    link_pedestrians: Counter[int] = field(default_factory=Counter)
-    link_window_us: Counter[int] = field(default_factory=Counter)
-    node_customers: Counter[int] = field(default_factory=Counter)
-    # Filled by count_node_windows from node_windows: what the windows add once clipped to
-    # their nodes' watermarks, and the nodes' new watermarks (us).
-    node_non_customers: Counter[int] = field(default_factory=Counter)
-    node_observed_until: dict[int, int] = field(default_factory=dict)
-    # Every node observation as (node index, start us, end us, non-customers), in the order
-    # they are applied: by time, then position in the batch.
-    node_windows: list[NodeWindow] = field(default_factory=list)
-    hails: Counter[tuple[int, int]] = field(default_factory=Counter)  # (node, horizon)
-    # The vehicle's latest reported state: (time, order, node index, "free" | "serving", x, y).
-    state: tuple[float, int, int, str, float | None, float | None] | None = None
-    observations: int = 0
-    # Every link count's (time, position in the batch, link index): which link a vehicle drove
-    # last, to tell when it has finished its route.
-    link_times: list[tuple[float, int, int]] = field(default_factory=list)
-    # The latest link-count time (us) per link: how fresh each link's evidence is.
-    link_last_us: dict[int, int] = field(default_factory=dict)
-    # With forgetting: the fixed-point weighted increments, by (statistic, index, epoch)
-    # (app.observations.forgetting).  Node windows add theirs once counted.
-    decay: Counter[tuple[str, int, int]] = field(default_factory=Counter)
+__all__ = ["count_node_windows", "resolve"]
 
 
 # Field names of bad items are only formatted when an item is bad: the valid path of a large
@@ -146,7 +119,7 @@ def resolve(
             # By time, then position: the sort is stable.
             windows = [windows[i] for i in sorted(range(len(times)), key=times.__getitem__)]
         d.node_windows = windows
-    events: list[tuple[float, int, int, str, float | None, float | None]] = []
+    events: list[tuple[float, int, int, VehicleState, float | None, float | None]] = []
     for i, pu in enumerate(batch.pickups):
         node = _node(net, pu.node, "pickups", i)
         _time(pu.time, event_time, "pickups", i)

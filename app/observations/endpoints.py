@@ -17,7 +17,7 @@ from app.errors import (
 from app.observations import service
 from app.observations.schemas import BatchAck, BatchCreate
 from app.routing import DirectRoute
-from app.store.sql import SqlStore
+from app.store import Store
 
 router = APIRouter(prefix="/v1/vehicles", tags=["observations"], route_class=DirectRoute)
 
@@ -52,7 +52,7 @@ async def post_observations(
     except UnicodeDecodeError:
         text = None
 
-    def work(store: SqlStore, vid: str) -> BatchAck:
+    def work(store: Store, vid: str) -> BatchAck:
         return service.ingest(store, runtime, vid, body, text=text)
 
     ack = await as_vehicle(runtime, vehicle_id, credentials, work)

@@ -26,8 +26,9 @@ from app.models import (
     ServiceState,
 )
 from app.observations.delta import count_node_windows, resolve
-from app.observations.forgetting import Forgetting, forgetting_of, split
+from app.observations.forgetting import Forgetting, forgetting_of
 from app.observations.schemas import read_logged
+from app.store.delta import split
 from app.store.sql import forgetting_sums
 
 __all__ = ["Rebuild", "rebuild", "resum_forgetting", "stored_half_life"]

@@ -9,10 +9,11 @@ import numpy.typing as npt
 
 from app.dispatching.routes import route_done
 from app.errors import Conflict, Invalid, TooLarge
-from app.observations.delta import Delta, count_node_windows, resolve
+from app.observations.delta import count_node_windows, resolve
 from app.observations.forgetting import forgetting_of
 from app.observations.schemas import BatchAck, BatchCreate, read_logged
 from app.store import Context, OrderRow, Store, VehicleRow
+from app.store.delta import Delta
 
 __all__ = ["canonical_text", "fleet_changed", "ingest"]
 

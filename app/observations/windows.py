@@ -19,10 +19,11 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
+from app.store.delta import NodeWindow
+
 __all__ = ["NodeWindow", "clip_window", "count_windows"]
 
 # (node index, start us, end us, non-customers): a window ``(start, end]`` at a node.
-NodeWindow = tuple[int, int, int, int]
 
 
 def clip_window(

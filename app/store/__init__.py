@@ -9,22 +9,26 @@ tables in Python objects, for simulations that run the dispatcher in process.
 
 from __future__ import annotations
 
-from collections import defaultdict
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from app.engine import Network
 from app.observability import Metrics
-from app.observations.delta import Delta
-from app.observations.forgetting import Forgetting
 from app.settings import Settings
+from app.store.delta import Delta
+from app.store.networks import NetworkCache, NetworkRow
+from app.vocabulary import OrderKind, PlanStatus, VehicleState
 
 __all__ = [
     "Context",
+    "FleetRow",
+    "HailRow",
+    "NetworkCache",
+    "NetworkRow",
     "OrderRow",
     "PlanRow",
     "StateRow",
@@ -41,10 +45,32 @@ class VehicleRow:
     """A shuttle's last reported state."""
 
     id: str
-    state: str
+    state: VehicleState
     node_index: int | None
     state_time: float | None
     last_link: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class FleetRow:
+    """A shuttle as the fleet's reads show it: its name and last reported position too."""
+
+    id: str
+    name: str
+    state: VehicleState
+    node_index: int | None
+    x: float | None
+    y: float | None
+    state_time: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class HailRow:
+    """Hails served at a node in a horizon."""
+
+    horizon: int
+    node_index: int
+    served: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,7 +79,7 @@ class OrderRow:
 
     vehicle_id: str
     horizon: int
-    kind: str
+    kind: OrderKind
     node_index: int | None
     route: tuple[int, ...]
     version: int
@@ -66,7 +92,7 @@ class PlanRow:
     id: int
     network_id: int
     horizon: int
-    status: str
+    status: PlanStatus
     planner: str
     eta: float | None
     vehicles: tuple[int, ...]
@@ -94,7 +120,8 @@ class Stats:
 
     ``link_last_s`` is the latest event time of a count on each link, ``node_last_s`` the
     latest end of a node-observation window counted at each node (NaN: none yet).  Weighted
-    by :meth:`forgetting`, the four sums are floats; otherwise they are exact counts.
+    by age (:mod:`app.observations.forgetting`) the four sums are floats; as stored they are
+    exact counts.
     """
 
     pedestrians: np.ndarray
@@ -103,40 +130,6 @@ class Stats:
     non_customers: np.ndarray
     link_last_s: np.ndarray
     node_last_s: np.ndarray
-
-    def forgetting(
-        self, forgetting: Forgetting, sums: Iterable[tuple[str, int, int, int]], *, at: float
-    ) -> Stats:
-        """These statistics weighted by age at clock `at`, from the stored forgetting sums.
-
-        Parameters
-        ----------
-        forgetting
-            The half-life the sums were accumulated with.
-        sums
-            ``(statistic, index, epoch, sum)`` rows (:mod:`app.observations.forgetting`);
-            a statistic of an index without rows weighs 0.
-        at
-            The service's clock.
-        """
-        by_key: defaultdict[tuple[str, int], list[tuple[int, int]]] = defaultdict(list)
-        for stat, index, epoch, value in sums:
-            by_key[(stat, index)].append((epoch, value))
-        out = {
-            "pedestrians": np.zeros_like(self.pedestrians),
-            "window_us": np.zeros_like(self.window_s),
-            "customers": np.zeros_like(self.customers),
-            "non_customers": np.zeros_like(self.non_customers),
-        }
-        for (stat, index), pairs in by_key.items():
-            out[stat][index] = forgetting.weighted(pairs, at=at)
-        return replace(
-            self,
-            pedestrians=out["pedestrians"],
-            window_s=out["window_us"] / 1e6,
-            customers=out["customers"],
-            non_customers=out["non_customers"],
-        )
 
 
 class Store(Protocol):
@@ -148,7 +141,25 @@ class Store(Protocol):
         concurrent assigners take turns: they all end by updating it anyway)."""
         ...
 
-    def current_network(self) -> tuple[int, Network]: ...
+    def current_network(self) -> tuple[int, Network]:
+        """The current network's record id and engine network."""
+        ...
+
+    def network_row(self) -> NetworkRow:
+        """The current network as it was loaded."""
+        ...
+
+    def has_network(self) -> bool:
+        """Whether any network was loaded."""
+        ...
+
+    def add_network(self, name: str, net: Network) -> NetworkRow:
+        """Store `net` as the current network, its statistics at zero; returns its row.
+
+        Every vehicle's order is cleared and every vehicle unplaced (positions are node
+        indices of the old network); the fleet revision moves.
+        """
+        ...
 
     # -- the event log and statistics
     def batch(self, vehicle_id: str, seq: int) -> tuple[str, int, str] | None:
@@ -213,15 +224,31 @@ class Store(Protocol):
         `from_epoch` on (:meth:`Stats.forgetting` weighs them)."""
         ...
 
+    def hails(self, network_id: int) -> list[HailRow]:
+        """Hails served per node and horizon on the network, by horizon then node."""
+        ...
+
+    def hails_per_horizon(self, network_id: int, *, limit: int) -> list[tuple[int, int]]:
+        """``(horizon, hails served)`` of the latest `limit` horizons with hails, oldest first."""
+        ...
+
     # -- vehicles
     def add_vehicle(self, vehicle_id: str, name: str, token_hash: str) -> None: ...
+    def token_hash(self, vehicle_id: str) -> str | None:
+        """The stored digest of the vehicle's token (None: no such vehicle)."""
+        ...
+
+    def token_owner(self, token_hash: str) -> str | None:
+        """The id of the vehicle whose token has digest `token_hash`, if any."""
+        ...
+
     def bump_fleet(self) -> None: ...
     def vehicle(self, vehicle_id: str, *, for_update: bool = False) -> VehicleRow | None: ...
     def move_vehicle(
         self,
         vehicle_id: str,
         *,
-        state: str,
+        state: VehicleState,
         node_index: int,
         time: float,
         x: float | None,
@@ -230,6 +257,10 @@ class Store(Protocol):
     ) -> None: ...
     def vehicles(self) -> list[VehicleRow]:
         """Every vehicle, ordered by id."""
+        ...
+
+    def fleet(self) -> list[FleetRow]:
+        """Every vehicle with its name and position, ordered by id."""
         ...
 
     def free_placed_count(self) -> int:

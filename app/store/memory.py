@@ -17,8 +17,18 @@ from typing import Any
 import numpy as np
 
 from app.engine import Network
-from app.observations.delta import Delta
-from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
+from app.store import (
+    FleetRow,
+    HailRow,
+    NetworkRow,
+    OrderRow,
+    PlanRow,
+    StateRow,
+    Stats,
+    VehicleRow,
+)
+from app.store.delta import Delta
+from app.vocabulary import VehicleState
 
 __all__ = ["MemoryStore", "MemoryStores"]
 
@@ -31,6 +41,9 @@ _SCALARS = frozenset(
         "assigned_revision",
         "assigned_horizon",
         "next_plan_id",
+        "network",
+        "network_name",
+        "network_id",
     }
 )
 
@@ -38,6 +51,7 @@ _SCALARS = frozenset(
 @dataclass
 class _Tables:
     network: Network
+    network_name: str = "network"
     network_id: int = 1
     clock: float = 0.0
     started: bool = False
@@ -55,6 +69,8 @@ class _Tables:
     decay: Counter[tuple[str, int, int]] = field(default_factory=Counter)
     hails: Counter[tuple[int, int]] = field(default_factory=Counter)
     vehicles: dict[str, VehicleRow] = field(default_factory=dict)
+    names: dict[str, str] = field(default_factory=dict)
+    token_hashes: dict[str, str] = field(default_factory=dict)
     positions: dict[str, tuple[float, float]] = field(default_factory=dict)
     orders: dict[str, OrderRow] = field(default_factory=dict)
     plans: dict[int, PlanRow] = field(default_factory=dict)
@@ -75,6 +91,16 @@ class MemoryStore:
             self._undo.append(lambda: table.__setitem__(key, old))
         else:
             self._undo.append(lambda: table.pop(key, None))
+
+    def _keep_all(self, table: dict[Any, Any]) -> None:
+        """Record how to restore all of `table` to what it is now."""
+        saved = dict(table)
+
+        def restore() -> None:
+            table.clear()
+            table.update(saved)
+
+        self._undo.append(restore)
 
     def _keep_scalars(self) -> None:
         t = self._t
@@ -101,6 +127,29 @@ class MemoryStore:
 
     def current_network(self) -> tuple[int, Network]:
         return self._t.network_id, self._t.network
+
+    def network_row(self) -> NetworkRow:
+        t = self._t
+        shape = t.network.to_dict()
+        return NetworkRow(t.network_id, t.network_name, shape["nodes"], shape["links"])
+
+    def has_network(self) -> bool:
+        return True
+
+    def add_network(self, name: str, net: Network) -> NetworkRow:
+        t = self._t
+        self._keep_scalars()
+        for table in (t.pedestrians, t.window_us, t.customers, t.non_customers, t.decay, t.hails):
+            self._keep_all(table)
+            table.clear()
+        for mapping in (t.observed_until_us, t.link_last_us, t.orders, t.plans):
+            self._keep_all(mapping)
+            mapping.clear()
+        self._keep_all(t.vehicles)
+        t.vehicles.update({k: replace(v, node_index=None) for k, v in t.vehicles.items()})
+        t.network, t.network_name, t.network_id = net, name, t.network_id + 1
+        self.bump_fleet()
+        return self.network_row()
 
     # -- the event log and statistics
 
@@ -200,17 +249,36 @@ class MemoryStore:
     ) -> list[tuple[str, int, int, int]]:
         return [(st, i, e, v) for (st, i, e), v in self._t.decay.items() if e >= from_epoch]
 
-    def hails(self) -> dict[tuple[int, int], int]:
-        """Hails served per (node index, horizon)."""
-        return dict(self._t.hails)
+    def hails(self, network_id: int) -> list[HailRow]:
+        if network_id != self._t.network_id:
+            return []
+        return [
+            HailRow(h, n, c) for (n, h), c in sorted(self._t.hails.items(), key=_by_horizon) if c
+        ]
+
+    def hails_per_horizon(self, network_id: int, *, limit: int) -> list[tuple[int, int]]:
+        per: Counter[int] = Counter()
+        for row in self.hails(network_id):
+            per[row.horizon] += row.served
+        return sorted(per.items())[-limit:]
 
     # -- vehicles
 
     def add_vehicle(self, vehicle_id: str, name: str, token_hash: str) -> None:
         if vehicle_id in self._t.vehicles:
             raise ValueError(f"vehicle_id: {vehicle_id!r} is already registered")
-        self._keep(self._t.vehicles, vehicle_id)
-        self._t.vehicles[vehicle_id] = VehicleRow(vehicle_id, "free", None, None)
+        t = self._t
+        for table in (t.vehicles, t.names, t.token_hashes):
+            self._keep(table, vehicle_id)
+        t.vehicles[vehicle_id] = VehicleRow(vehicle_id, "free", None, None)
+        t.names[vehicle_id] = name
+        t.token_hashes[vehicle_id] = token_hash
+
+    def token_hash(self, vehicle_id: str) -> str | None:
+        return self._t.token_hashes.get(vehicle_id)
+
+    def token_owner(self, token_hash: str) -> str | None:
+        return next((k for k, h in self._t.token_hashes.items() if h == token_hash), None)
 
     def bump_fleet(self) -> None:
         self._keep_scalars()
@@ -224,7 +292,7 @@ class MemoryStore:
         self,
         vehicle_id: str,
         *,
-        state: str,
+        state: VehicleState,
         node_index: int,
         time: float,
         x: float | None,
@@ -239,6 +307,14 @@ class MemoryStore:
 
     def vehicles(self) -> list[VehicleRow]:
         return [self._t.vehicles[k] for k in sorted(self._t.vehicles)]
+
+    def fleet(self) -> list[FleetRow]:
+        t = self._t
+        out = []
+        for v in self.vehicles():
+            x, y = t.positions.get(v.id, (None, None))
+            out.append(FleetRow(v.id, t.names[v.id], v.state, v.node_index, x, y, v.state_time))
+        return out
 
     def free_placed_count(self) -> int:
         return sum(
@@ -331,11 +407,19 @@ class MemoryStore:
         )
 
 
-class MemoryStores:
-    """Transactions over one set of in-memory tables, holding one network."""
+def _by_horizon(item: tuple[tuple[int, int], int]) -> tuple[int, int]:
+    (node, horizon), _count = item
+    return horizon, node
 
-    def __init__(self, network: Network) -> None:
-        self._tables = _Tables(network)
+
+class MemoryStores:
+    """Transactions over one set of in-memory tables, starting with `network` loaded.
+
+    Only the current network's statistics are kept: loading another one forgets them.
+    """
+
+    def __init__(self, network: Network, *, name: str = "network") -> None:
+        self._tables = _Tables(network, name)
         self._lock = threading.RLock()
 
     @contextmanager

@@ -8,19 +8,16 @@ the ORM's per-statement bookkeeping on the hot paths.
 from __future__ import annotations
 
 import json
-import weakref
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from itertools import repeat
 from typing import Any
 
 import numpy as np
 from sqlalchemy import (
     ARRAY,
     BigInteger,
-    Connection,
     CursorResult,
-    Dialect,
+    Engine,
     any_,
     bindparam,
     case,
@@ -31,10 +28,10 @@ from sqlalchemy import (
     update,
 )
 from sqlalchemy.dialects import postgresql, sqlite
-from sqlalchemy.exc import DBAPIError, IntegrityError, MultipleResultsFound, NoResultFound
-from sqlalchemy.orm import Session, sessionmaker
-from sqlalchemy.sql.elements import ClauseElement
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
 
+from app.db import create_db_engine, create_session_factory, writer_slots
 from app.engine import Network
 from app.models import (
     Assignment,
@@ -48,155 +45,22 @@ from app.models import (
     ServiceState,
     Vehicle,
 )
-from app.observations.delta import Delta
-from app.observations.forgetting import join, split
-from app.store import OrderRow, PlanRow, StateRow, Stats, VehicleRow
+from app.store import (
+    FleetRow,
+    HailRow,
+    NetworkCache,
+    NetworkRow,
+    OrderRow,
+    PlanRow,
+    StateRow,
+    Stats,
+    VehicleRow,
+)
+from app.store._driver import Precompiled, run_sql
+from app.store.delta import Delta, join, split
+from app.vocabulary import VehicleState
 
-__all__ = ["Precompiled", "Rows", "SqlStore", "SqlStores", "forgetting_sums"]
-
-
-class Precompiled:
-    """A Core statement compiled once per dialect and run as driver SQL.
-
-    The hot statements of ingest take only bound parameters, so their SQL never changes;
-    running the compiled text on the DB-API cursor of the connection, in its transaction, skips
-    SQLAlchemy's compilation-cache lookup, parameter processing and execution context (about
-    three quarters of a statement's cost on SQLite) while keeping its error translation and
-    disconnect handling.  Cursor execution events do not fire for these statements.  The
-    parameter values must be what the driver takes as they are (numbers, strings, bools): no
-    bind processors run.
-
-    Parameters
-    ----------
-    statements
-        One statement for every dialect, or a statement per dialect name.
-    """
-
-    def __init__(self, statements: ClauseElement | dict[str, ClauseElement]) -> None:
-        self._statements = statements
-        self._compiled: dict[str, tuple[str, tuple[str, ...] | None, dict[str, Any]]] = {}
-
-    def _sql(self, dialect: Dialect) -> tuple[str, tuple[str, ...] | None, dict[str, Any]]:
-        entry = self._compiled.get(dialect.name)
-        if entry is None:
-            stmt = self._statements
-            if isinstance(stmt, dict):
-                if dialect.name not in stmt:
-                    raise ValueError(f"no statement for the dialect {dialect.name!r}")
-                stmt = stmt[dialect.name]
-            compiled: Any = stmt.compile(dialect=dialect)
-            fixed = {n: b.value for b, n in compiled.bind_names.items() if not b.required}
-            order = tuple(compiled.positiontup) if compiled.positional else None
-            entry = (compiled.string, order, fixed)
-            self._compiled[dialect.name] = entry
-        return entry
-
-    def _args(self, order: tuple[str, ...] | None, fixed: dict[str, Any], params: Any) -> Any:
-        values = {**fixed, **params} if fixed else params
-        try:
-            return values if order is None else tuple(values[name] for name in order)
-        except KeyError as missing:
-            raise ValueError(f"params: no value for the bound parameter {missing}") from None
-
-    def execute(self, conn: Connection, params: dict[str, Any] | None = None) -> Rows:
-        """Run the statement on `conn` with `params` (by bind name); returns its rows."""
-        sql, order, fixed = self._sql(conn.dialect)
-        return _run(conn, sql, self._args(order, fixed, params or {}), many=False)
-
-    def executemany(self, conn: Connection, rows: list[dict[str, Any]]) -> None:
-        """Run the statement once per parameter row, as one driver ``executemany``."""
-        sql, order, fixed = self._sql(conn.dialect)
-        _run(conn, sql, [self._args(order, fixed, row) for row in rows], many=True)
-
-    def executemany_columns(
-        self, conn: Connection, columns: dict[str, list[Any]], **constants: Any
-    ) -> None:
-        """:meth:`executemany` with the rows given as columns (equal lengths) and `constants`
-        for the parameters that are the same in every row: no dictionary per row."""
-        sql, order, fixed = self._sql(conn.dialect)
-        values = {**fixed, **constants}
-        names = tuple(order) if order is not None else (*values, *columns)
-        try:
-            series = [columns[n] if n in columns else repeat(values[n]) for n in names]
-        except KeyError as missing:
-            raise ValueError(f"columns: no value for the bound parameter {missing}") from None
-        rows = zip(*series, strict=False)
-        _run(
-            conn,
-            sql,
-            list(rows) if order is not None else [dict(zip(names, r, strict=True)) for r in rows],
-            many=True,
-        )
-
-
-class Rows:
-    """The rows a :class:`Precompiled` statement returned (all fetched)."""
-
-    __slots__ = ("_rows",)
-
-    def __init__(self, rows: Sequence[Any]) -> None:
-        self._rows = rows
-
-    def all(self) -> list[Any]:
-        """Every row."""
-        return list(self._rows)
-
-    def first(self) -> Any:
-        """The first row, or None."""
-        return self._rows[0] if self._rows else None
-
-    def one(self) -> Any:
-        """The only row; :class:`sqlalchemy.exc.NoResultFound` or
-        :class:`sqlalchemy.exc.MultipleResultsFound` otherwise."""
-        if len(self._rows) != 1:
-            if not self._rows:
-                raise NoResultFound("no row was found when one was required")
-            raise MultipleResultsFound("multiple rows were found when one was required")
-        return self._rows[0]
-
-    def scalar(self) -> Any:
-        """The first column of the first row, or None."""
-        return self._rows[0][0] if self._rows else None
-
-    def scalar_one(self) -> Any:
-        """The first column of the only row."""
-        return self.one()[0]
-
-
-def _run(conn: Connection, sql: str, args: Any, *, many: bool) -> Rows:
-    """`sql` on the DB-API cursor of `conn`'s connection, in `conn`'s transaction (begun as
-    SQLAlchemy would, so its ``begin`` hooks run).  SQLAlchemy's execution context is
-    skipped (a fixed cost per statement); DB-API errors are raised as SQLAlchemy's, and a
-    disconnect invalidates the connection, as :meth:`Connection.execute` does."""
-    if not conn.in_transaction():
-        conn.begin()
-    dbapi_conn = conn.connection.dbapi_connection
-    assert dbapi_conn is not None, "a connection in a transaction has a DB-API connection"
-    cursor = dbapi_conn.cursor()
-    dialect = conn.dialect
-    try:
-        if many:
-            cursor.executemany(sql, args)
-            rows: Sequence[Any] = ()
-        else:
-            cursor.execute(sql, args)
-            rows = cursor.fetchall() if cursor.description is not None else ()
-    except dialect.loaded_dbapi.Error as error:
-        invalidated = dialect.is_disconnect(error, dbapi_conn, cursor)
-        if invalidated:
-            conn.invalidate(error)
-        raise DBAPIError.instance(
-            sql,
-            args,
-            error,
-            dialect.loaded_dbapi.Error,
-            connection_invalidated=invalidated,
-            dialect=dialect,
-        ) from error
-    finally:
-        if not conn.invalidated:
-            cursor.close()
-    return Rows(rows)
+__all__ = ["SqlStore", "SqlStores", "forgetting_sums"]
 
 
 _STATE_SELECT = select(
@@ -213,9 +77,9 @@ _STATE = Precompiled(_STATE_SELECT)
 _STATE_FOR_UPDATE = Precompiled(_STATE_SELECT.with_for_update(key_share=True))
 _CURRENT_NETWORK = Precompiled(select(NetworkRecord.id).where(NetworkRecord.current))
 _TOKEN_HASH = Precompiled(select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id")))
-# Engine networks by record id, per network cache (one per service process and database):
-# records never change once written, so only the current record's id is read per request.
-_NETWORKS_BY_ID: weakref.WeakKeyDictionary[Any, dict[int, Network]] = weakref.WeakKeyDictionary()
+_TOKEN_OWNER = Precompiled(
+    select(Vehicle.id).where(Vehicle.token_hash == bindparam("b_hash")).limit(1)
+)
 _EXISTING = Precompiled(
     select(Batch.digest, Batch.n_observations, Batch.body).where(
         Batch.vehicle_id == bindparam("b_vehicle"), Batch.seq == bindparam("b_seq")
@@ -497,9 +361,9 @@ def forgetting_sums(
 class SqlStore:
     """:class:`app.store.Store` on `session`, whose transaction the caller owns."""
 
-    def __init__(self, session: Session, networks: Any) -> None:
+    def __init__(self, session: Session, networks: NetworkCache) -> None:
         self.session = session
-        self._networks = networks  # app.runtime.NetworkCache
+        self._networks = networks
         self._transaction: Any = None
         self._connection: Any = None
 
@@ -520,16 +384,16 @@ class SqlStore:
 
     def savepoint(self) -> None:
         """Begin a savepoint (the transaction first, if none is open)."""
-        _run(self._conn, "SAVEPOINT hailfleet_job", (), many=False)
+        run_sql(self._conn, "SAVEPOINT hailfleet_job", (), many=False)
 
     def release_savepoint(self) -> None:
         """Keep what was done since :meth:`savepoint`."""
-        _run(self._conn, "RELEASE SAVEPOINT hailfleet_job", (), many=False)
+        run_sql(self._conn, "RELEASE SAVEPOINT hailfleet_job", (), many=False)
 
     def rollback_to_savepoint(self) -> None:
         """Undo what was done since :meth:`savepoint`, and end it."""
-        _run(self._conn, "ROLLBACK TO SAVEPOINT hailfleet_job", (), many=False)
-        _run(self._conn, "RELEASE SAVEPOINT hailfleet_job", (), many=False)
+        run_sql(self._conn, "ROLLBACK TO SAVEPOINT hailfleet_job", (), many=False)
+        run_sql(self._conn, "RELEASE SAVEPOINT hailfleet_job", (), many=False)
 
     # -- clock and network
 
@@ -539,16 +403,53 @@ class SqlStore:
         return StateRow(float(row[0]), bool(row[1]), row[2], row[3], row[4], row[5])
 
     def current_network(self) -> tuple[int, Network]:
-        known = _NETWORKS_BY_ID.get(self._networks)
-        if known is None:
-            known = _NETWORKS_BY_ID[self._networks] = {}
+        row, net = self._current()
+        return row.id, net
+
+    def _current(self) -> tuple[NetworkRow, Network]:
+        # Records never change once written: only the current one's id is read per call.
         record_id = int(_CURRENT_NETWORK.execute(self._conn).scalar_one())
-        net = known.get(record_id)
-        if net is None:
-            record, net = self._networks.current(self.session)
-            record_id = record.id
-            known[record_id] = net
-        return record_id, net
+        entry = self._networks.known(record_id)
+        if entry is None:
+            name, data = self.session.execute(
+                select(NetworkRecord.name, NetworkRecord.data).where(NetworkRecord.id == record_id)
+            ).one()
+            entry = self._networks.build(record_id, name, data)
+        return entry
+
+    def network_row(self) -> NetworkRow:
+        return self._current()[0]
+
+    def has_network(self) -> bool:
+        return _CURRENT_NETWORK.execute(self._conn).first() is not None
+
+    def add_network(self, name: str, net: Network) -> NetworkRow:
+        # Not cached here: the record exists once this transaction commits.
+        session = self.session
+        shape = net.to_dict()
+        session.execute(update(NetworkRecord).values(current=False))
+        record = NetworkRecord(
+            name=name,
+            data=json.dumps(shape),
+            n_nodes=net.n_nodes,
+            n_links=net.n_links,
+            current=True,
+        )
+        session.add(record)
+        session.flush()
+        session.add_all(
+            LinkStat(network_id=record.id, link_index=i, pedestrians=0, window_us=0)
+            for i in range(net.n_links)
+        )
+        session.add_all(
+            NodeStat(network_id=record.id, node_index=i, customers=0, non_customers=0)
+            for i in range(net.n_nodes)
+        )
+        session.execute(delete(Assignment))
+        session.execute(update(Vehicle).values(node_index=None))
+        self.bump_fleet()
+        session.flush()
+        return NetworkRow(record.id, name, shape["nodes"], shape["links"])
 
     # -- the event log and statistics
 
@@ -691,8 +592,32 @@ class SqlStore:
 
     # -- vehicles
 
+    def hails(self, network_id: int) -> list[HailRow]:
+        rows = self.session.execute(
+            select(HailCount.horizon, HailCount.node_index, HailCount.served)
+            .where(HailCount.network_id == network_id)
+            .order_by(HailCount.horizon, HailCount.node_index)
+        )
+        return [HailRow(int(h), int(n), int(c)) for h, n, c in rows]
+
+    def hails_per_horizon(self, network_id: int, *, limit: int) -> list[tuple[int, int]]:
+        total = func.sum(HailCount.served)
+        rows = self.session.execute(
+            select(HailCount.horizon, total)
+            .where(HailCount.network_id == network_id)
+            .group_by(HailCount.horizon)
+            .order_by(HailCount.horizon.desc())
+            .limit(limit)
+        ).all()
+        return [(int(h), int(n or 0)) for h, n in reversed(rows)]
+
+    def token_owner(self, token_hash: str) -> str | None:
+        owner = _TOKEN_OWNER.execute(self._conn, {"b_hash": token_hash}).scalar()
+        return None if owner is None else str(owner)
+
     def token_hash(self, vehicle_id: str) -> str | None:
-        """The stored token digest of a vehicle, or None if there is no such vehicle."""
+        if "\x00" in vehicle_id:  # no id holds one, and PostgreSQL refuses it in a parameter
+            return None
         value = _TOKEN_HASH.execute(self._conn, {"b_id": vehicle_id}).scalar()
         return None if value is None else str(value)
 
@@ -715,7 +640,7 @@ class SqlStore:
         self,
         vehicle_id: str,
         *,
-        state: str,
+        state: VehicleState,
         node_index: int,
         time: float,
         x: float | None,
@@ -741,6 +666,20 @@ class SqlStore:
 
     def vehicles(self) -> list[VehicleRow]:
         return [VehicleRow(*row) for row in _P_VEHICLES.execute(self._conn).all()]
+
+    def fleet(self) -> list[FleetRow]:
+        rows: Any = self.session.execute(
+            select(
+                Vehicle.id,
+                Vehicle.name,
+                Vehicle.state,
+                Vehicle.node_index,
+                Vehicle.x,
+                Vehicle.y,
+                Vehicle.state_time,
+            ).order_by(Vehicle.id)
+        )
+        return [FleetRow(*row) for row in rows]
 
     def free_placed_count(self) -> int:
         return int(_P_FREE_PLACED.execute(self._conn).scalar_one())
@@ -868,24 +807,63 @@ class SqlStore:
 
 
 class SqlStores:
-    """Write and read transactions of the service's database."""
+    """The service's database: its engines, its transactions and its network cache.
 
-    def __init__(
-        self,
-        session_factory: sessionmaker[Session],
-        read_factory: sessionmaker[Session],
-        networks: Any,
-    ) -> None:
-        self._write = session_factory
-        self._read = read_factory
-        self._networks = networks
+    ``write()`` transactions begin with the database's write lock on SQLite, ``read()`` ones
+    neither wait for nor block writers (see :func:`app.db.create_db_engine`).
+
+    Parameters
+    ----------
+    engine : Engine
+        The writer engine.
+    reader : Engine
+        The engine of read-only transactions (may be `engine`).
+    route_links : int
+        Links per candidate exploration route of the networks read.
+    """
+
+    def __init__(self, engine: Engine, reader: Engine, *, route_links: int) -> None:
+        self.engine = engine
+        self.reader = reader
+        self.session_factory = create_session_factory(engine)
+        self.read_factory = create_session_factory(reader)
+        self.networks = NetworkCache(route_links)
+
+    @classmethod
+    def connect(cls, url: str, *, route_links: int) -> SqlStores:
+        """The database at `url` (:func:`app.db.create_db_engine`: a writer engine and a
+        reader engine)."""
+        return cls(
+            create_db_engine(url), create_db_engine(url, writer=False), route_links=route_links
+        )
+
+    @property
+    def dialect(self) -> str:
+        """The database's dialect name (``"sqlite"``, ``"postgresql"``)."""
+        return self.engine.dialect.name
+
+    @property
+    def writer_slots(self) -> int:
+        """Write transactions that can hold a connection at once (:func:`app.db.writer_slots`)."""
+        return writer_slots(self.engine)
+
+    def on(self, session: Session) -> SqlStore:
+        """A store on `session`, whose transaction the caller owns."""
+        return SqlStore(session, self.networks)
 
     @contextmanager
     def write(self) -> Iterator[SqlStore]:
-        with self._write.begin() as session:
-            yield SqlStore(session, self._networks)
+        """A write transaction: committed when the block ends, rolled back if it raises."""
+        with self.session_factory.begin() as session:
+            yield SqlStore(session, self.networks)
 
     @contextmanager
     def read(self) -> Iterator[SqlStore]:
-        with self._read() as session:
-            yield SqlStore(session, self._networks)
+        """A read-only transaction (never committed)."""
+        with self.read_factory() as session:
+            yield SqlStore(session, self.networks)
+
+    def dispose(self) -> None:
+        """Close every pooled connection."""
+        self.engine.dispose()
+        self.reader.dispose()

@@ -9,7 +9,6 @@ changed, in the thread pool, and serializes it there too.
 
 from __future__ import annotations
 
-import hmac
 import math
 import threading
 import time
@@ -17,16 +16,13 @@ from dataclasses import dataclass
 from typing import Literal
 
 from pydantic import BaseModel
-from sqlalchemy import select
-from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
+from app.auth import Access, refusal
 from app.dispatching.schemas import LinkPosteriorPublic, NodePosteriorPublic, PlanPublic
 from app.dispatching.service import Dispatcher
-from app.models import ServiceState, Vehicle
 from app.runtime import Runtime
-from app.security import hash_token, token_matches
-from app.store.sql import SqlStore
+from app.store import StateRow
 
 __all__ = [
     "DashboardMessage",
@@ -70,23 +66,20 @@ class StateView:
         )
 
 
-def _read_state(session: Session) -> StateView:
-    row = session.execute(
-        select(
-            ServiceState.revision,
-            ServiceState.fleet_revision,
-            ServiceState.assigned_revision,
-            ServiceState.assigned_horizon,
-            ServiceState.clock,
-        ).where(ServiceState.id == 1)
-    ).one()
-    return StateView(int(row[0]), int(row[1]), int(row[2]), int(row[3]), float(row[4]))
-
-
 def read_state(runtime: Runtime) -> StateView:
     """The service state now (one primary-key read in a read-only transaction)."""
-    with runtime.read_factory() as session:
-        return _read_state(session)
+    with runtime.stores.read() as store:
+        return _view(store.state())
+
+
+def _view(state: StateRow) -> StateView:
+    return StateView(
+        state.revision,
+        state.fleet_revision,
+        state.assigned_revision,
+        state.assigned_horizon,
+        state.clock,
+    )
 
 
 class StateWatcher:
@@ -144,51 +137,34 @@ def bearer_token(authorization: str | None, query_token: str | None) -> str | No
     return query_token or None
 
 
-def _is_admin(runtime: Runtime, token: str) -> bool:
-    return hmac.compare_digest(
-        token.encode(), runtime.settings.admin_token.get_secret_value().encode()
-    )
-
-
-def _token_owner(session: Session, token: str) -> str | None:
-    return session.scalars(
-        select(Vehicle.id).where(Vehicle.token_hash == hash_token(token))
-    ).first()
+def _refusal(
+    runtime: Runtime, token: str | None, access: Access, vehicle_id: str | None = None
+) -> str | None:
+    s = runtime.settings
+    with runtime.stores.read() as store:
+        error = refusal(
+            token,
+            access,
+            admin_token=s.admin_token.get_secret_value(),
+            lookup=store,
+            vehicle_id=vehicle_id,
+            open_reads=s.open_reads,
+        )
+    return None if error is None else error.message
 
 
 def vehicle_refusal(runtime: Runtime, vehicle_id: str, token: str | None) -> str | None:
     """Why `token` may not follow `vehicle_id`'s assignments (``None``: it may).
 
     Only the vehicle's own token will do, as for ``GET /v1/vehicles/{id}/assignment``; the
-    reasons are the REST errors' messages.
+    reasons are the REST errors' messages (:func:`app.auth.refusal`).
     """
-    if token is None:
-        return "the vehicle's bearer token is required"
-    with runtime.read_factory() as session:
-        # No id holds a NUL character, and PostgreSQL refuses one in a query parameter.
-        vehicle = None if "\x00" in vehicle_id else session.get(Vehicle, vehicle_id)
-        if vehicle is not None and token_matches(token, vehicle.token_hash):
-            return None
-        if _token_owner(session, token) is not None:
-            return f"this token belongs to another vehicle, not {vehicle_id!r}"
-        if vehicle is None and _is_admin(runtime, token):
-            return f"no vehicle {vehicle_id!r}"
-        return "wrong vehicle token"
+    return _refusal(runtime, token, "vehicle", vehicle_id)
 
 
 def reader_refusal(runtime: Runtime, token: str | None) -> str | None:
-    """Why `token` may not read (``None``: it may): reads are open unless ``open_reads`` is off,
-    then any admin or vehicle token will do, as for the REST reads."""
-    if runtime.settings.open_reads:
-        return None
-    if token is None:
-        return "a bearer token is required to read"
-    if _is_admin(runtime, token):
-        return None
-    with runtime.read_factory() as session:
-        if _token_owner(session, token) is not None:
-            return None
-    return "wrong token"
+    """Why `token` may not read (``None``: it may), as for the REST reads."""
+    return _refusal(runtime, token, "read")
 
 
 # -- messages -----------------------------------------------------------------------------
@@ -200,7 +176,10 @@ def assignment_message(runtime: Runtime, vehicle_id: str) -> str:
     Refreshed exactly as the GET does (plans the horizon if nobody has, reassigns if the fleet
     changed); `NotFound` if the vehicle is gone.
     """
-    return Dispatcher(runtime).assignment(vehicle_id).model_dump_json()
+    dispatcher = Dispatcher(runtime)
+    current = dispatcher.refresh()
+    with runtime.stores.read() as store:
+        return dispatcher.assignment(store, current, vehicle_id).model_dump_json()
 
 
 class DashboardMessage(BaseModel):
@@ -227,10 +206,10 @@ def dashboard_message(
     dispatcher = Dispatcher(runtime)
     before = read_state(runtime).revision
     for attempt in range(attempts):
-        plan = dispatcher.plan()
-        with runtime.read_factory() as session:
-            state = _read_state(session)
-            store = SqlStore(session, runtime.networks)
+        current = dispatcher.refresh(assign=False)
+        with runtime.stores.read() as store:
+            state = _view(store.state())
+            plan = dispatcher.plan(store, current)
             nodes = dispatcher.node_posteriors(store)
             links = dispatcher.link_posteriors(store)
         if state.revision == before or attempt == attempts - 1:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from app.deps import AdminDep, ReaderDep, ReadSessionDep, RuntimeDep, SessionDep
+from app.deps import AdminDep, ReaderDep, ReadStoreDep, StoreDep
 from app.errors import TooLarge, Unauthorized, Unavailable, responses
-from app.store.sql import SqlStore
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleCreated, VehiclePublic
 
@@ -19,17 +18,12 @@ router = APIRouter(prefix="/v1/vehicles", tags=["vehicles"])
     response_model=VehicleCreated,
     responses=responses(Unauthorized, TooLarge, Unavailable),
 )
-def register_vehicle(
-    body: VehicleCreate, _admin: AdminDep, session: SessionDep, runtime: RuntimeDep
-) -> VehicleCreated:
+def register_vehicle(body: VehicleCreate, _admin: AdminDep, store: StoreDep) -> VehicleCreated:
     """Register a shuttle (admin); returns its id and bearer token."""
-    return service.register(SqlStore(session, runtime.networks), body.name)
+    return service.register(store, body.name)
 
 
 @router.get("", response_model=list[VehiclePublic], responses=responses(Unauthorized))
-def read_fleet(
-    session: ReadSessionDep, runtime: RuntimeDep, _reader: ReaderDep
-) -> list[VehiclePublic]:
+def read_fleet(_reader: ReaderDep, store: ReadStoreDep) -> list[VehiclePublic]:
     """Every vehicle's last reported state."""
-    _record, net = runtime.networks.current(session)
-    return service.fleet(session, net)
+    return service.fleet(store)

@@ -4,13 +4,9 @@ from __future__ import annotations
 
 import secrets
 
-from sqlalchemy import select
-from sqlalchemy.orm import Session
-
+from app.auth import hash_token, new_token
 from app.engine import Network
-from app.models import Vehicle
-from app.security import hash_token, new_token
-from app.store import Store
+from app.store import FleetRow, Store
 from app.vehicles.schemas import VehicleCreated, VehiclePublic
 
 __all__ = ["fleet", "public", "register"]
@@ -29,7 +25,8 @@ def register(store: Store, name: str, *, vehicle_id: str | None = None) -> Vehic
     return VehicleCreated(id=vehicle_id, name=name, token=token)
 
 
-def public(vehicle: Vehicle, net: Network) -> VehiclePublic:
+def public(vehicle: FleetRow, net: Network) -> VehiclePublic:
+    """`vehicle` as the API shows it on `net`."""
     node = None if vehicle.node_index is None else net.node_ids[vehicle.node_index]
     return VehiclePublic(
         id=vehicle.id,
@@ -42,5 +39,7 @@ def public(vehicle: Vehicle, net: Network) -> VehiclePublic:
     )
 
 
-def fleet(session: Session, net: Network) -> list[VehiclePublic]:
-    return [public(v, net) for v in session.scalars(select(Vehicle).order_by(Vehicle.id))]
+def fleet(store: Store) -> list[VehiclePublic]:
+    """Every vehicle's last reported state, by id."""
+    _network_id, net = store.current_network()
+    return [public(v, net) for v in store.fleet()]

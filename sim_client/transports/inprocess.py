@@ -130,20 +130,26 @@ class InProcessTransport:
 
     def assignment(self, vehicle_id: str) -> Json:
         """The vehicle's current order."""
-        out = self._dispatcher.assignment(vehicle_id).model_dump()
+        current = self._dispatcher.refresh()
+        with self._ctx.stores.read() as store:
+            out = self._dispatcher.assignment(store, current, vehicle_id).model_dump()
         self._versions[vehicle_id] = out["version"]
         return out
 
     def pushed(self) -> list[Json]:
         """Every assignment whose version changed since it was last returned."""
-        changed = self._dispatcher.assignments(known=self._versions)
+        current = self._dispatcher.refresh()
+        with self._ctx.stores.read() as store:
+            changed = self._dispatcher.assignments(store, current, known=self._versions)
         for a in changed:
             self._versions[a.vehicle_id] = a.version
         return [a.model_dump() for a in changed]
 
     def plan(self) -> Json:
         """The current horizon's plan."""
-        return self._dispatcher.plan().model_dump()
+        current = self._dispatcher.refresh(assign=False)
+        with self._ctx.stores.read() as store:
+            return self._dispatcher.plan(store, current).model_dump()
 
     def node_posteriors(self) -> list[Json]:
         """Every node's posterior."""

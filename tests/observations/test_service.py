@@ -9,13 +9,13 @@ from typing import Any
 import anyio
 from fastapi.testclient import TestClient
 
-from app.db import create_db_engine, create_session_factory, writer_slots
+from app.db import create_db_engine, writer_slots
 from app.group_commit import GroupCommit
 from app.main import create_app
 from app.observations.schemas import BatchAck, BatchCreate
 from app.observations.service import ingest
-from app.runtime import NetworkCache, WriteGate
-from app.store.sql import SqlStore
+from app.store.sql import SqlStore, SqlStores
+from app.write_gate import WriteGate
 from tests.conftest import make_settings, register
 from tests.e2e.server import stored_totals
 from tests.observations.reference import stored_watermarks
@@ -317,8 +317,7 @@ def test_in_a_group_commit_a_later_batch_sees_the_earlier_one_s_watermark(
     engine = create_db_engine(sqlite_url)
     gc = GroupCommit(
         WriteGate(writer_slots(engine), timeout=5.0),
-        create_session_factory(engine),
-        NetworkCache(settings.route_links),
+        SqlStores(engine, engine, route_links=settings.route_links),
         max_group=8,
     )
     stores: list[int] = []

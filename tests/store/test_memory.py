@@ -14,6 +14,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+from app.dashboard import service as dashboard_service
+from app.dispatching import counters
 from app.dispatching.service import Dispatcher
 from app.engine import Network
 from app.errors import Conflict, Invalid
@@ -25,6 +27,7 @@ from app.scenarios import paper_campus_network_data
 from app.settings import Settings
 from app.store import OrderRow
 from app.store.memory import MemoryStores
+from app.vehicles import service as vehicles_service
 from tests.conftest import make_settings
 
 VEHICLES = ("va", "vb", "vc", "vd")
@@ -34,7 +37,7 @@ class _Memory:
     def __init__(self, settings: Settings, net: Network) -> None:
         self.settings = settings
         self.metrics = Metrics()
-        self.stores = MemoryStores(net)
+        self.stores = MemoryStores(net, name="paper-campus")
 
 
 def _script(net: Network, seed: int) -> list[tuple[str, dict[str, Any]]]:
@@ -91,10 +94,28 @@ def _script(net: Network, seed: int) -> list[tuple[str, dict[str, Any]]]:
     return out
 
 
+def _every_other_read(store: Any, settings: Settings, vehicle_id: str) -> list[Any]:
+    """What the fleet, hails, network and token reads answer (ids of networks aside)."""
+    network_id, _net = store.current_network()
+    row = store.network_row()
+    return [
+        [v.model_dump() for v in vehicles_service.fleet(store)],
+        [v.model_dump() for v in dashboard_service.fleet(store)],
+        [c.model_dump() for c in counters.hails(store)],
+        [h.model_dump() for h in dashboard_service.hails_per_horizon(store, 300.0, limit=3)],
+        store.hails_per_horizon(network_id, limit=2),
+        (row.name, row.nodes, row.links, store.has_network()),
+        (store.token_hash(vehicle_id), store.token_hash("nobody"), store.token_hash("v\x00")),
+        (store.token_owner(f"digest-{vehicle_id}"), store.token_owner("digest-nobody")),
+        # The revisions differ by the start-up network load, which only the service has.
+        (store.state().clock, store.state().started),
+    ]
+
+
 def _run(ctx: Any, script: list[tuple[str, dict[str, Any]]]) -> list[Any]:
     with ctx.stores.write() as store:
         for v in VEHICLES:
-            store.add_vehicle(v, v, "-")
+            store.add_vehicle(v, f"shuttle {v}", f"digest-{v}")
             store.bump_fleet()
     dispatcher = Dispatcher(ctx)
     seen: list[Any] = []
@@ -102,13 +123,17 @@ def _run(ctx: Any, script: list[tuple[str, dict[str, Any]]]) -> list[Any]:
         with ctx.stores.write() as store:
             ack = ingest(store, ctx, v, BatchCreate.model_validate(body))
         seen.append(ack.model_dump())
-        seen.append(dispatcher.assignment(v).model_dump())
+        current = dispatcher.refresh()
+        with ctx.stores.read() as store:
+            seen.append(dispatcher.assignment(store, current, v).model_dump())
         if body["seq"] % 5 == 0:
-            seen.append([a.model_dump() for a in dispatcher.assignments()])
-            seen.append(dispatcher.plan().model_dump(exclude={"compute_ms"}))
             with ctx.stores.read() as store:
+                seen.append([a.model_dump() for a in dispatcher.assignments(store, current)])
+                plan = dispatcher.plan(store, dispatcher.refresh(assign=False))
+                seen.append(plan.model_dump(exclude={"compute_ms"}))
                 seen.append([n.model_dump() for n in dispatcher.node_posteriors(store)])
                 seen.append([n.model_dump() for n in dispatcher.link_posteriors(store)])
+                seen.append(_every_other_read(store, ctx.settings, v))
     with ctx.stores.write() as store:
         network_id, net = store.current_network()
         seen.append(store.node_watermarks(network_id, range(net.n_nodes)))
@@ -146,9 +171,9 @@ def test_memory_store_answers_as_the_sql_store(
         if o["node"] == net.node_ids[0]
     ]
     # The hot node's watermark is the latest end of its windows; it counted fewer pedestrians
-    # than were reported (the last node posteriors are three answers back).
+    # than were reported (the last node posteriors are four answers back).
     assert memory[-1][0] == round(max(o["time"] for o in hot) * 1e6)
-    assert 0 < memory[-3][0]["non_customers"] < sum(o["non_customers"] for o in hot)
+    assert 0 < memory[-4][0]["non_customers"] < sum(o["non_customers"] for o in hot)
 
 
 def _tables(stores: MemoryStores) -> Any:
@@ -171,7 +196,7 @@ def test_a_failed_write_changes_nothing() -> None:
         if v == "va":
             with ctx.stores.write() as store:
                 ingest(store, ctx, v, BatchCreate.model_validate(body))
-    Dispatcher(ctx).assignment("va")
+    Dispatcher(ctx).refresh()
     before = _tables(ctx.stores)
     body = {
         "seq": 99,

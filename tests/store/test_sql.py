@@ -10,7 +10,8 @@ from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
 from app.main import create_app
-from app.observations.delta import Delta, count_node_windows
+from app.observations.delta import count_node_windows
+from app.store.delta import Delta
 from app.store.sql import NODE_WINDOWS_LOCK
 from tests.conftest import ADMIN, make_settings
 

@@ -21,7 +21,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.exc import IntegrityError, MultipleResultsFound, NoResultFound
 
-from app.store.sql import Precompiled
+from app.store._driver import Precompiled
 
 _META = MetaData()
 _T = Table(
