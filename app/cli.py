@@ -177,6 +177,7 @@ def _db(args: argparse.Namespace) -> int:
         return 0
     from app.db import create_db_engine, create_session_factory
     from app.observations.rebuild import rebuild
+    from app.store.log import LogStore
 
     # The log and the statistics must be read in one snapshot, or batches committed by a
     # running service between the reads show up as differences (and a repair would overwrite
@@ -191,9 +192,8 @@ def _db(args: argparse.Namespace) -> int:
             if not args.check:
                 conn.exec_driver_sql("LOCK TABLE batches IN SHARE MODE")
         result = rebuild(
-            session,
+            LogStore(session, settings.route_links),
             settings.horizon_s,
-            settings.route_links,
             fix=not args.check,
             half_life_s=settings.half_life_s,
         )

@@ -20,10 +20,11 @@ from app.network.endpoints import router as network_router
 from app.network.service import load_network
 from app.observability import BodyLimitMiddleware, MetricsMiddleware
 from app.observations.endpoints import router as observations_router
-from app.observations.rebuild import resum_forgetting, stored_half_life
+from app.observations.rebuild import resum_forgetting
 from app.runtime import Runtime
 from app.scenarios import paper_campus_network_data
 from app.settings import Settings
+from app.store.log import LogStore
 from app.streams.endpoints import router as streams_router
 from app.vehicles.endpoints import router as vehicles_router
 
@@ -44,11 +45,11 @@ def _sync_forgetting(runtime: Runtime) -> None:
     """Sum the forgetting sums again if they were kept for another half-life (or none)."""
     s = runtime.settings
     with runtime.stores.write() as store:
-        session = store.session
+        replay = LogStore(store.session, s.route_links)
         # Locked: replicas starting together take turns, and the later finds the work done.
-        stored = stored_half_life(session, for_update=True)
+        stored = replay.half_life(for_update=True)
         if stored != s.half_life_s:
-            batches = resum_forgetting(session, s.horizon_s, s.route_links, s.half_life_s)
+            batches = resum_forgetting(replay, s.horizon_s, s.half_life_s)
             log.info(
                 "forgetting sums resummed from %d logged batches for half-life %s (were %s)",
                 batches,

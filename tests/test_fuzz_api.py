@@ -51,6 +51,7 @@ from app.models import (
 )
 from app.observations.rebuild import rebuild
 from app.runtime import Runtime
+from app.store.log import LogStore
 from tests.conftest import ADMIN, make_settings, register
 
 # Hypothesis examples per operation and generation mode, in the first pass and the second.
@@ -295,7 +296,9 @@ def test_no_generated_request_gets_a_server_error(sqlite_url: str) -> None:
         # `hailfleet db rebuild --check`: the stored statistics are what the log implies.
         runtime = app.state.runtime
         with runtime.stores.session_factory() as session:
-            replay = rebuild(session, settings_.horizon_s, settings_.route_links, fix=False)
+            replay = rebuild(
+                LogStore(session, settings_.route_links), settings_.horizon_s, fix=False
+            )
             batches = session.scalar(select(func.count()).select_from(Batch))
             networks = session.scalar(select(func.count()).select_from(NetworkRecord))
         assert replay.differences == []

@@ -21,6 +21,7 @@ import httpx
 
 from app.db import create_db_engine, create_session_factory
 from app.observations.rebuild import rebuild
+from app.store.log import LogStore
 from tests.conftest import ADMIN, make_settings
 from tests.e2e.server import Server, Totals, logged_batches, random_batch, stored_totals
 from tests.observations.reference import log_totals
@@ -114,7 +115,7 @@ def _rebuild_differences(url: str) -> tuple[int, list[str]]:
     engine = create_db_engine(url)
     try:
         with create_session_factory(engine).begin() as session:
-            result = rebuild(session, settings.horizon_s, settings.route_links, fix=False)
+            result = rebuild(LogStore(session, settings.route_links), settings.horizon_s, fix=False)
         return result.batches, result.differences
     finally:
         engine.dispose()

@@ -24,6 +24,7 @@ from app.db import create_db_engine, create_session_factory
 from app.models import Batch, HailCount, LinkStat, NodeStat
 from app.observations.rebuild import Rebuild, rebuild
 from app.settings import Settings
+from app.store.log import LogStore
 from tests.conftest import register
 from tests.e2e.server import Totals, logged_batches, random_batch, stored_totals
 from tests.observations.reference import log_totals, replay, stored_watermarks, windows_of
@@ -38,7 +39,7 @@ def _rebuild(url: str, settings: Settings, *, fix: bool = False) -> Rebuild:
     engine = create_db_engine(url)
     try:
         with create_session_factory(engine).begin() as session:
-            return rebuild(session, settings.horizon_s, settings.route_links, fix=fix)
+            return rebuild(LogStore(session, settings.route_links), settings.horizon_s, fix=fix)
     finally:
         engine.dispose()
 
