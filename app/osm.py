@@ -48,7 +48,8 @@ across the distances are off by well under 1 %; boxes crossing the antimeridian 
 supported.  Coordinates and lengths are rounded to 0.01 m, and a length is at least 0.01 m
 (two distinct OSM nodes may share a position).
 
-Node ids are the OSM node ids; link ids are ``"{origin}->{destination}"``.  Data imported from
+Node ids are the OSM node ids; link ids are the default ones of
+:meth:`~app.engine.Network.default_link_id`, ``"{origin}->{destination}"``.  Data imported from
 OpenStreetMap is (c) OpenStreetMap contributors under the Open Database License 1.0; what is
 shipped or published from it must say so (:data:`OSM_ATTRIBUTION`).
 
@@ -82,6 +83,9 @@ import numpy as np
 import numpy.typing as npt
 from scipy import sparse
 from scipy.sparse import csgraph
+
+from app.engine._validation import real_number
+from app.engine.network import Network
 
 __all__ = [
     "EARTH_RADIUS_M",
@@ -158,12 +162,10 @@ class BBox:
 
     def __post_init__(self) -> None:
         for name, limit in (("west", 180.0), ("south", 90.0), ("east", 180.0), ("north", 90.0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"bbox {name} must be a number, got {value!r}")
+            value = real_number(getattr(self, name), f"bbox {name}")
             if not (math.isfinite(value) and -limit <= value <= limit):
                 raise ValueError(f"bbox {name} must be in [-{limit:g}, {limit:g}], got {value}")
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, value)
         if not self.west < self.east:
             raise ValueError(f"bbox west ({self.west}) must be less than east ({self.east})")
         if not self.south < self.north:
@@ -631,7 +633,7 @@ def osm_network_data(
     ]
     out = [
         {
-            "id": f"{ids[o]}->{ids[d]}",
+            "id": Network.default_link_id(ids[o], ids[d]),
             "origin": ids[o],
             "destination": ids[d],
             "length": max(round(length, 2), _MIN_LENGTH_M),

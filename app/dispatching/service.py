@@ -24,7 +24,6 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
-from app.dispatching.routes import route_ahead, route_done
 from app.dispatching.schemas import (
     AssignmentPublic,
     ForecastPublic,
@@ -50,6 +49,8 @@ from app.engine import (
     hail_model,
     plan_allocation,
     planning_prior,
+    route_ahead,
+    route_done,
 )
 from app.errors import Invalid, NotFound
 from app.observations.forgetting import Forgetting, forgetting_of

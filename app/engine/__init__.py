@@ -7,6 +7,7 @@ No web framework, database, files, wall clock or global random state: randomness
 from app.engine._arrivals import arrival_cdf, arrival_pmf
 from app.engine._pooling import anchored_beliefs, pooled_prior
 from app.engine._priors import exploring_prior
+from app.engine._progress import route_ahead, route_done
 from app.engine._served import (
     HailModel,
     RateGrid,
@@ -87,6 +88,8 @@ __all__ = [
     "pooled_prior",
     "posterior_grid",
     "random_city_network",
+    "route_ahead",
+    "route_done",
     "route_gains",
     "sensing_plan",
     "served_cost",

@@ -24,7 +24,7 @@ from scipy.optimize import brentq
 from scipy.special import betaln
 
 from app.engine._arrivals import arrival_pmf
-from app.engine._validation import positive_float
+from app.engine._validation import positive_float, real_number
 from app.engine.network import Network
 from app.engine.posterior import Prior
 
@@ -114,9 +114,9 @@ def exploring_prior(
     if not isinstance(network, Network):
         raise ValueError(f"network must be a Network, got {type(network).__name__}")
     horizon = positive_float(horizon, "horizon")
-    if not (isinstance(eta, (int, float)) and not isinstance(eta, bool) and 0.0 < eta < 1.0):
+    eta = real_number(eta, "eta")
+    if not 0.0 < eta < 1.0:
         raise ValueError(f"eta must be a number in (0, 1), got {eta!r}")
-    eta = float(eta)
     weight = positive_float(weight_s, "weight_s")
     a = positive_float(fraction_a, "fraction_a")
     b = positive_float(fraction_b, "fraction_b")

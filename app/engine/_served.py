@@ -37,7 +37,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import special
 
-from app.engine._validation import integer, real_array
+from app.engine._validation import integer, real_array, real_number
 from app.engine.network import Network
 
 __all__ = [
@@ -90,12 +90,10 @@ class HailModel:
 
     def __post_init__(self) -> None:
         for name, strict in (("wait_s", False), ("refill_s", False), ("pass_s", True)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{name} must be a number of seconds, got {value!r}")
+            value = real_number(getattr(self, name), name)
             if not math.isfinite(value) or value < 0 or (strict and value == 0):
                 raise ValueError(f"{name} must be finite and {'> 0' if strict else '>= 0'}")
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, value)
 
 
 def hail_model(network: Network, *, wait_s: float = 30.0) -> HailModel:

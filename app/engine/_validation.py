@@ -1,4 +1,5 @@
-"""Argument validators shared by the engine modules.
+"""Argument validators shared by the engine modules (and by the parsers beside the engine:
+:mod:`app.osm`, :mod:`app.scenarios`, :mod:`app.observations.forgetting`).
 
 Every validator raises ``ValueError`` with a message that starts with the argument's name, and
 returns the value converted (a Python scalar, or a new array the caller may keep).  Where the
@@ -69,21 +70,16 @@ def integer(value: object, name: str, *, low: int = 0, allow_numpy: bool = True)
     return int(value)
 
 
-def real_number(value: object, name: str, *, allow_complex: bool = False) -> float:
-    """A real number (int or float, Python or NumPy; not a bool), as ``float``.
-
-    ``allow_complex=True`` also accepts NumPy complex scalars, keeping their real part (with
-    NumPy's ``ComplexWarning``).
-    """
-    types = (int, float, np.number) if allow_complex else (int, float, np.integer, np.floating)
-    if isinstance(value, bool) or not isinstance(value, types):
+def real_number(value: object, name: str) -> float:
+    """A real number (int or float, Python or NumPy; not a bool, not complex), as ``float``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a real number, got {value!r}")
     return float(value)
 
 
-def positive_float(value: object, name: str, *, allow_complex: bool = False) -> float:
-    """A finite real number ``> 0``, as ``float``; `allow_complex` as :func:`real_number`."""
-    out = real_number(value, name, allow_complex=allow_complex)
+def positive_float(value: object, name: str) -> float:
+    """A finite real number ``> 0``, as ``float``."""
+    out = real_number(value, name)
     if not math.isfinite(out) or out <= 0.0:
         raise ValueError(f"{name} must be finite and > 0, got {value!r}")
     return out

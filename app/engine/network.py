@@ -6,9 +6,10 @@ paths at ``Speeds.path``, and pedestrians walk every link at ``Speeds.pedestrian
 links are addressed by their position in the input (node index, link index); their string ids
 are kept for messages and for :meth:`Network.to_dict`.
 
-Besides shortest travel times, the network precomputes the candidate routes of the exploration
-planner (section Exploration to Reduce Uncertainty, Online Approach): for every node, a set of
-walks of ``route_links`` links starting there.  The rule is documented on :class:`Network`.
+Besides shortest travel times and fastest routes, the network precomputes the candidate routes
+of the exploration planner (section Exploration to Reduce Uncertainty, Online Approach): for
+every node, a set of walks of ``route_links`` links starting there.  The rule is documented on
+:class:`Network`; what "route" means where, and the enumeration, in :mod:`app.engine._routes`.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy.typing as npt
 from scipy import sparse
 from scipy.sparse import csgraph
 
+from app.engine._routes import candidate_routes
 from app.engine._validation import index_array, integer, positive_float, real_number
 
 __all__ = ["Network", "Speeds", "grid_network", "random_city_network"]
@@ -31,10 +33,6 @@ __all__ = ["Network", "Speeds", "grid_network", "random_city_network"]
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.intp]
 BoolArray = npt.NDArray[np.bool_]
-
-# Walk counts are kept exactly in int64; this bound leaves headroom for one more multiplication
-# by a small factor and for the products formed when picking evenly spaced walks.
-_MAX_WALKS: Final = 1 << 62
 
 
 @dataclass(frozen=True)
@@ -69,7 +67,7 @@ class Speeds:
 
     def __post_init__(self) -> None:
         for name in ("street", "path", "pedestrian"):
-            speed = positive_float(getattr(self, name), f"Speeds.{name}", allow_complex=True)
+            speed = positive_float(getattr(self, name), f"Speeds.{name}")
             object.__setattr__(self, name, speed)
 
 
@@ -87,100 +85,22 @@ def _normalise_id(value: object, where: str) -> str:
     return str(value)
 
 
+def _positions(ids: Sequence[str], kind: str) -> dict[str, int]:
+    """Position of each of the `kind` ids; a repeated id is an error naming it and its place."""
+    position: dict[str, int] = {}
+    for i, key in enumerate(ids):
+        if key in position:
+            raise ValueError(f"{kind}s: duplicate {kind} id {key!r} ({kind}s[{i}])")
+        position[key] = i
+    return position
+
+
 def _field(item: object, key: str, where: str) -> object:
     if not isinstance(item, Mapping):
         raise ValueError(f"{where} must be a mapping, got {type(item).__name__}")
     if key not in item:
         raise ValueError(f"{where} is missing {key!r}")
     return item[key]
-
-
-def _successors(
-    out_ptr: IndexArray, out_idx: IndexArray, destination: IndexArray, reverse: IndexArray
-) -> tuple[IndexArray, IndexArray]:
-    """CSR (pointer, links) of the links a walk may take right after each link.
-
-    These are the outgoing links of the link's destination in link-index order, minus the
-    reverse link unless it is the only one.
-    """
-    n_links = destination.size
-    out_deg = np.diff(out_ptr)
-    count = out_deg[destination]
-    prev = np.repeat(np.arange(n_links), count)
-    first = np.cumsum(count) - count
-    within = np.arange(prev.size) - np.repeat(first, count)
-    candidate = out_idx[np.repeat(out_ptr[destination], count) + within]
-    keep = (candidate != reverse[prev]) | (count[prev] == 1)
-    succ_idx = candidate[keep]
-    succ_ptr = np.concatenate([[0], np.cumsum(np.bincount(prev[keep], minlength=n_links))])
-    return succ_ptr.astype(np.intp), succ_idx.astype(np.intp)
-
-
-def _descend(
-    ptr: IndexArray,
-    idx: IndexArray,
-    subtree: npt.NDArray[np.int64],
-    parent: IndexArray,
-    rank: npt.NDArray[np.int64],
-) -> tuple[IndexArray, npt.NDArray[np.int64]]:
-    """One unranking step: for each (parent, rank), the child whose subtree holds the rank.
-
-    Children of ``p`` are ``idx[ptr[p]:ptr[p+1]]`` with subtree sizes ``subtree[child]``
-    (all ``>= 1``); returns each chosen child and the rank left within its subtree.
-    """
-    inclusive = np.cumsum(subtree[idx])
-    exclusive = np.concatenate([[0], inclusive])
-    target = exclusive[ptr[parent]] + rank
-    pos = np.searchsorted(inclusive, target, side="right")
-    return idx[pos], target - exclusive[pos]
-
-
-def _enumerate_routes(
-    out_ptr: IndexArray,
-    out_idx: IndexArray,
-    destination: IndexArray,
-    reverse: IndexArray,
-    route_links: int,
-    max_routes: int,
-) -> tuple[IndexArray, IndexArray]:
-    """Candidate routes ``(R, T)`` and per-node offsets ``(N + 1,)``; see :class:`Network`.
-
-    Walks are never materialised beyond the kept ones: the number of walks below every link is
-    counted level by level, the kept positions in the depth-first order are chosen from the
-    counts, and each kept walk is rebuilt from its position (lexicographic unranking), all as
-    array operations.
-    """
-    n_nodes = out_ptr.size - 1
-    succ_ptr, succ_idx = _successors(out_ptr, out_idx, destination, reverse)
-    # below[j][l]: walks of j further links after taking link l.
-    below = [np.ones(destination.size, dtype=np.int64)]
-    widest = int(np.diff(succ_ptr).max())
-    for _ in range(route_links - 1):
-        if int(below[-1].max()) * widest > _MAX_WALKS:
-            raise ValueError(
-                f"route_links={route_links} gives too many walks per node to enumerate"
-            )
-        below.append(np.add.reduceat(below[-1][succ_idx], succ_ptr[:-1]))
-    if int(below[-1].max()) * int(np.diff(out_ptr).max()) > _MAX_WALKS:
-        raise ValueError(f"route_links={route_links} gives too many walks per node to enumerate")
-    walks = np.add.reduceat(below[-1][out_idx], out_ptr[:-1])
-
-    keep = np.minimum(walks, max_routes)
-    offsets = np.concatenate([[0], np.cumsum(keep)]).astype(np.intp)
-    node = np.repeat(np.arange(n_nodes), keep)
-    j = np.arange(node.size, dtype=np.int64) - offsets[:-1][node]
-    total = walks[node]
-    # floor(j * total / max_routes) without forming j * total.
-    q, r = np.divmod(total, max_routes)
-    rank = np.where(total > max_routes, j * q + (j * r) // max_routes, j)
-
-    routes = np.empty((node.size, route_links), dtype=np.intp)
-    link, rank = _descend(out_ptr, out_idx, below[-1], node, rank)
-    routes[:, 0] = link
-    for step in range(1, route_links):
-        link, rank = _descend(succ_ptr, succ_idx, below[route_links - 1 - step], link, rank)
-        routes[:, step] = link
-    return routes, offsets
 
 
 class Network:
@@ -227,10 +147,12 @@ class Network:
     must turn).  Walks are enumerated depth first, the outgoing links of every node tried in
     link-index order, which makes the order lexicographic in the links' indices.  If a node has
     ``M > K = max_routes_per_node`` walks, those at positions ``floor(j M / K)``,
-    ``j = 0..K-1``, of that order are kept.  A route may revisit nodes and links.  In a strongly
-    connected network every node has at least one candidate route.
+    ``j = 0..K-1``, of that order are kept.  A candidate route may revisit nodes and links.  In a
+    strongly connected network every node has at least one candidate route.
 
-    Routes starting at node ``n`` are ``routes[route_offsets[n]:route_offsets[n + 1]]``.
+    A candidate route is identified by its route index, its row in :attr:`routes`; the routes
+    starting at node ``n`` are ``routes[route_offsets[n]:route_offsets[n + 1]]``.  The fastest
+    route of :meth:`route` is another thing: a minimum-travel-time path of any length.
 
     Examples
     --------
@@ -273,7 +195,7 @@ class Network:
     _adjacency: sparse.csr_matrix
     _speeds: Speeds
     _route_links: int
-    _max_routes: int
+    _max_routes_per_node: int
 
     def __init__(
         self,
@@ -297,11 +219,7 @@ class Network:
         ids = tuple(_normalise_id(v, f"node_ids[{i}]") for i, v in enumerate(node_ids))
         if not ids:
             raise ValueError("nodes: the network has no nodes")
-        index: dict[str, int] = {}
-        for i, node_id in enumerate(ids):
-            if node_id in index:
-                raise ValueError(f"nodes: duplicate node id {node_id!r}")
-            index[node_id] = i
+        index = _positions(ids, "node")
         n = len(ids)
 
         coords = np.array(xy, dtype=np.float64)
@@ -350,11 +268,7 @@ class Network:
         if bad_len.size:
             i = int(bad_len[0])
             raise ValueError(f"link {lids[i]!r} must have a finite length > 0, got {length[i]}")
-        link_index: dict[str, int] = {}
-        for i, lid in enumerate(lids):
-            if lid in link_index:
-                raise ValueError(f"links: duplicate link id {lid!r}")
-            link_index[lid] = i
+        link_index = _positions(lids, "link")
         key = origin.astype(np.int64) * n + dest
         key_order = np.argsort(key, kind="stable")
         sorted_key = key[key_order]
@@ -396,7 +310,7 @@ class Network:
         s(self, "_adjacency", adjacency)
         s(self, "_speeds", speeds)
         s(self, "_route_links", route_links)
-        s(self, "_max_routes", max_routes_per_node)
+        s(self, "_max_routes_per_node", max_routes_per_node)
 
     def __setattr__(self, name: str, value: object) -> None:
         raise AttributeError(f"Network is immutable; cannot set {name!r}")
@@ -429,6 +343,11 @@ class Network:
     ) -> Network:
         """Build a network from its JSON shape.
 
+        This only parses: it reads the fields, turns ids into node indices and numbers into
+        floats, and hands the arrays to :class:`Network`, whose checks (finite coordinates,
+        positive lengths, no self-loops or repeated links, strong connectivity...) it does
+        not repeat.
+
         Parameters
         ----------
         data : mapping
@@ -450,8 +369,10 @@ class Network:
         Raises
         ------
         ValueError
-            If `data` is malformed (missing field, unknown node reference, unknown kind) or
-            fails any check of :class:`Network`; the message names the item.
+            If `data` is malformed (a missing field; an id that is not a str or int, or a link
+            id that is not a str; a coordinate or length that is not a real number; a repeated
+            node id or a reference to an unknown node; an unknown kind) or fails a check of
+            :class:`Network`; the message names the item.
 
         Examples
         --------
@@ -474,28 +395,23 @@ class Network:
             raise ValueError("data['links'] must be a list")
 
         ids: list[str] = []
-        ids_seen: set[str] = set()
         xy: list[tuple[float, float]] = []
         for i, node in enumerate(nodes):
             where = f"nodes[{i}]"
-            node_id = _normalise_id(_field(node, "id", where), where)
-            if node_id in ids_seen:
-                raise ValueError(f"nodes: duplicate node id {node_id!r} ({where})")
-            ids_seen.add(node_id)
-            ids.append(node_id)
+            ids.append(_normalise_id(_field(node, "id", where), where))
             xy.append(
                 (
-                    real_number(_field(node, "x", where), f"{where}['x']", allow_complex=True),
-                    real_number(_field(node, "y", where), f"{where}['y']", allow_complex=True),
+                    real_number(_field(node, "x", where), f"{where}['x']"),
+                    real_number(_field(node, "y", where), f"{where}['y']"),
                 )
             )
+        position = _positions(ids, "node")
 
         origin: list[int] = []
         dest: list[int] = []
         length: list[float] = []
         street: list[bool] = []
         lids: list[str] = []
-        position = {node_id: i for i, node_id in enumerate(ids)}
         for i, link in enumerate(links):
             where = f"links[{i}]"
             o = _normalise_id(_field(link, "origin", where), f"{where}['origin']")
@@ -505,7 +421,7 @@ class Network:
                 raise ValueError(f"{where}['id'] must be a str, got {raw_id!r}")
             lid = raw_id if raw_id is not None else cls.default_link_id(o, d)
             for role, node_id in (("origin", o), ("destination", d)):
-                if node_id not in ids_seen:
+                if node_id not in position:
                     raise ValueError(f"link {lid!r} ({where}): unknown {role} node {node_id!r}")
             kind = _field(link, "kind", where)
             if kind not in ("street", "path"):
@@ -514,20 +430,16 @@ class Network:
                 )
             origin.append(position[o])
             dest.append(position[d])
-            length.append(
-                real_number(
-                    _field(link, "length", where), f"link {lid!r} length", allow_complex=True
-                )
-            )
+            length.append(real_number(_field(link, "length", where), f"link {lid!r} length"))
             street.append(kind == "street")
             lids.append(lid)
         return cls(
             ids,
-            np.array(xy, dtype=np.float64).reshape(-1, 2),
-            np.array(origin, dtype=np.intp),
-            np.array(dest, dtype=np.intp),
-            np.array(length, dtype=np.float64),
-            np.array(street, dtype=np.bool_),
+            xy,
+            origin,
+            dest,
+            length,
+            np.array(street, dtype=np.bool_),  # boolean even when there are no links
             link_ids=lids,
             speeds=speeds,
             route_links=route_links,
@@ -652,7 +564,7 @@ class Network:
     @property
     def max_routes_per_node(self) -> int:
         """Most candidate routes kept per start node."""
-        return self._max_routes
+        return self._max_routes_per_node
 
     def node_index(self, node_id: str | int) -> int:
         """Index of a node.
@@ -761,7 +673,7 @@ class Network:
         i = self._check_node(node, "node")
         return self._in_idx[self._in_ptr[i] : self._in_ptr[i + 1]]
 
-    # Travel times and routes.
+    # Travel times, fastest routes and candidate routes.
 
     @cached_property
     def travel_time(self) -> FloatArray:
@@ -791,10 +703,11 @@ class Network:
         return _readonly(times)
 
     def route(self, origin: int, destination: int) -> IndexArray:
-        """Links of the minimum-travel-time route between two nodes.
+        """Links of the fastest route between two nodes (a minimum-travel-time path).
 
-        Among equally fast routes the one chosen is fixed: walking back from `destination`,
-        each step takes the lowest-index link that lies on a fastest route.
+        Not a candidate route: it has any number of links and no route index.  Among equally
+        fast paths the one chosen is fixed: walking back from `destination`, each step takes
+        the lowest-index link that lies on a fastest path.
 
         Parameters
         ----------
@@ -825,21 +738,21 @@ class Network:
             cand = self._in_idx[self._in_ptr[v] : self._in_ptr[v + 1]]
             before = dist[self._origin[cand]]
             tol = 1e-9 * max(float(dist[v]), 1.0)
-            on_route = (before + self._time[cand] <= dist[v] + tol) & (before < dist[v])
-            link = int(cand[int(np.argmax(on_route))])
+            on_fastest = (before + self._time[cand] <= dist[v] + tol) & (before < dist[v])
+            link = int(cand[int(np.argmax(on_fastest))])
             links.append(link)
             v = int(self._origin[link])
         return np.array(links[::-1], dtype=np.intp)
 
     @cached_property
-    def _route_table(self) -> tuple[IndexArray, IndexArray]:
-        routes, offsets = _enumerate_routes(
+    def _candidates(self) -> tuple[IndexArray, IndexArray]:
+        routes, offsets = candidate_routes(
             self._out_ptr,
             self._out_idx,
             self._destination,
             self._reverse,
             self._route_links,
-            self._max_routes,
+            self._max_routes_per_node,
         )
         return _readonly(routes), _readonly(offsets)
 
@@ -847,7 +760,8 @@ class Network:
     def routes(self) -> IndexArray:
         """Candidate exploration routes as link indices, shape (R, route_links).
 
-        Built on first access, by the rule in the :class:`Network` notes.
+        Row ``r`` is the candidate route of route index ``r``.  Built on first access, by the
+        rule in the :class:`Network` notes.
 
         Raises
         ------
@@ -859,25 +773,26 @@ class Network:
         >>> grid_network(1, 2, route_links=2).routes.tolist()
         [[0, 1], [1, 0]]
         """
-        return self._route_table[0]
+        return self._candidates[0]
 
     @property
     def route_offsets(self) -> IndexArray:
-        """Routes starting at node ``n`` are ``routes[route_offsets[n]:route_offsets[n + 1]]``.
+        """Offsets of the candidate routes starting at each node, shape (N + 1,).
+
+        The routes starting at node ``n`` are ``routes[route_offsets[n]:route_offsets[n + 1]]``.
 
         Examples
         --------
         >>> grid_network(1, 2, route_links=2).route_offsets.tolist()
         [0, 1, 2]
         """
-        return self._route_table[1]
+        return self._candidates[1]
 
     def _check_node(self, node: object, name: str) -> int:
-        if isinstance(node, bool) or not isinstance(node, (int, np.integer)):
-            raise ValueError(f"{name} must be an integer node index, got {node!r}")
-        if not 0 <= node < self.n_nodes:
-            raise ValueError(f"{name} = {node} is not a node index in [0, {self.n_nodes})")
-        return int(node)
+        i = integer(node, name)
+        if i >= self.n_nodes:
+            raise ValueError(f"{name} = {i} is not a node index in [0, {self.n_nodes})")
+        return i
 
 
 def _pointer(owner: IndexArray, n: int) -> IndexArray:
@@ -959,7 +874,7 @@ def grid_network(
     cols = integer(cols, "cols", low=1)
     if rows * cols < 2:
         raise ValueError(f"rows * cols must be >= 2, got {rows} * {cols}")
-    spacing = positive_float(spacing, "spacing", allow_complex=True)
+    spacing = positive_float(spacing, "spacing")
     integer(path_every, "path_every")
     if rng is not None and not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -1043,11 +958,11 @@ def random_city_network(
     n = integer(n_nodes, "n_nodes", low=2)
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    spacing = positive_float(spacing, "spacing", allow_complex=True)
-    jitter = real_number(jitter, "jitter", allow_complex=True)
+    spacing = positive_float(spacing, "spacing")
+    jitter = real_number(jitter, "jitter")
     if not 0 <= jitter < 0.5:
         raise ValueError(f"jitter must be in [0, 0.5), got {jitter}")
-    path_fraction = real_number(path_fraction, "path_fraction", allow_complex=True)
+    path_fraction = real_number(path_fraction, "path_fraction")
     if not 0 <= path_fraction <= 1:
         raise ValueError(f"path_fraction must be in [0, 1], got {path_fraction}")
 

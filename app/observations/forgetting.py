@@ -15,10 +15,10 @@ instead as integers that any order adds up to the same:
 Integer addition is associative, so the stored sums are a pure function of the log whatever
 the order of commits: ``hailfleet db rebuild --check`` compares them exactly.  A database
 column holds 63 bits, so each sum is kept as two, ``hi * 2 ** 32 + lo`` with ``lo`` the low
-32 bits of each term (:func:`split`): both only grow by addition, which the database does
-atomically, and ``lo`` cannot overflow before 2 ** 31 additions to one epoch's sum.  Sums of
-epochs more than ``READ_EPOCHS`` epochs before the clock's weigh under ``2 ** -120`` and are
-not read.
+32 bits of each term (:func:`app.store.delta.split`): both only grow by addition, which the
+database does atomically, and ``lo`` cannot overflow before 2 ** 31 additions to one epoch's
+sum.  Sums of epochs more than ``READ_EPOCHS`` epochs before the clock's weigh under
+``2 ** -120`` and are not read.
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+from app.engine._validation import positive_float
+
 __all__ = [
     "EPOCH_HALF_LIVES",
     "FRACTION_BITS",
@@ -36,42 +38,15 @@ __all__ = [
     "Forgetting",
     "add_terms",
     "forgetting_of",
-    "join",
-    "split",
 ]
 
 FRACTION_BITS = 44
 EPOCH_HALF_LIVES = 8
 READ_EPOCHS = 16
-_LO_BITS = 32
-_LO_MASK = (1 << _LO_BITS) - 1
 
 STATS = ("pedestrians", "window_us", "customers", "non_customers")
 """The statistics that forget: a link's pedestrians and window, a node's customers and
 non-customers (the names of :class:`app.store.Stats`' fields, the window in us)."""
-
-
-def split(value: int) -> tuple[int, int]:
-    """``value`` as ``(hi, lo)`` with ``value == hi * 2 ** 32 + lo`` and ``0 <= lo < 2 ** 32``.
-
-    Examples
-    --------
-    >>> split(5 * 2**32 + 7)
-    (5, 7)
-    """
-    return value >> _LO_BITS, value & _LO_MASK
-
-
-def join(hi: int, lo: int) -> int:
-    """The sum stored as `hi` and `lo` (:func:`split`'s inverse; `lo` may have grown past 32
-    bits by addition).
-
-    Examples
-    --------
-    >>> join(*split(5 * 2**32 + 7))
-    21474836487
-    """
-    return (hi << _LO_BITS) + lo
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,9 +71,7 @@ class Forgetting:
     half_life_s: float
 
     def __post_init__(self) -> None:
-        h = self.half_life_s
-        if isinstance(h, bool) or not isinstance(h, (int, float)) or not (0.0 < h < math.inf):
-            raise ValueError(f"half_life_s must be a positive finite number, got {h!r}")
+        positive_float(self.half_life_s, "half_life_s")
 
     @property
     def epoch_s(self) -> float:

@@ -7,7 +7,7 @@ import hashlib
 import numpy as np
 import numpy.typing as npt
 
-from app.dispatching.routes import route_done
+from app.engine import route_done
 from app.errors import Conflict, Invalid, TooLarge
 from app.observations.delta import count_node_windows, resolve
 from app.observations.forgetting import forgetting_of

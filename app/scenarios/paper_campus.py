@@ -84,6 +84,7 @@ from scipy import sparse
 from scipy.sparse import csgraph
 from scipy.spatial import Delaunay
 
+from app.engine._validation import integer
 from app.engine.network import Network
 
 __all__ = [
@@ -279,7 +280,7 @@ def _attempt(rng: np.random.Generator) -> dict[str, list[dict[str, Any]]] | None
         for o, d in _arcs([(a, b)], one_way):
             links.append(
                 {
-                    "id": f"{ids[o]}->{ids[d]}",
+                    "id": Network.default_link_id(ids[o], ids[d]),
                     "origin": ids[o],
                     "destination": ids[d],
                     "length": length,
@@ -297,14 +298,6 @@ def _attempt(rng: np.random.Generator) -> dict[str, list[dict[str, Any]]] | None
         for node_id, (x, y) in zip(ids, xy.tolist(), strict=True)
     ]
     return {"nodes": nodes, "links": links}
-
-
-def _check_seed(seed: object) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
-    if seed < 0:
-        raise ValueError(f"seed must be >= 0, got {seed}")
-    return int(seed)
 
 
 def paper_campus_network_data(seed: int = 2017) -> dict[str, list[dict[str, Any]]]:
@@ -340,7 +333,7 @@ def paper_campus_network_data(seed: int = 2017) -> dict[str, list[dict[str, Any]
     >>> paper_campus_network_data(7) == paper_campus_network_data(7)
     True
     """
-    seed = _check_seed(seed)
+    seed = integer(seed, "seed")
     for attempt in range(_MAX_ATTEMPTS):
         rng = np.random.default_rng(seed if attempt == 0 else [seed, attempt])
         data = _attempt(rng)

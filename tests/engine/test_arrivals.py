@@ -136,6 +136,57 @@ def test_cdf_is_the_running_sum_and_monotone(
     np.testing.assert_allclose(cdf, np.minimum(np.cumsum(pmf), 1.0), rtol=0, atol=1e-15)
 
 
+def log_factorial_moment(
+    k: int, alpha: float, beta: float, a: float, b: float, horizon: float
+) -> float:
+    """``log E[c (c-1) ... (c-k+1)]``, exactly: ``t**k E[p**k] E[lam**k]`` for the compound law.
+
+    Given ``p`` and ``lam`` the count is Poisson with factorial moments ``(p lam t)**k``;
+    ``E[p**k] = (a)_k / (a+b)_k`` and ``E[lam**k] = (alpha)_k / beta**k``.
+    """
+    lg = math.lgamma
+    return (
+        k * math.log(horizon / beta)
+        + lg(a + k)
+        - lg(a)
+        - lg(a + b + k)
+        + lg(a + b)
+        + lg(alpha + k)
+        - lg(alpha)
+    )
+
+
+def truncation_for(
+    params: tuple[float, float, float, float, float], mass: float, mean_part: float
+) -> int:
+    """Smallest ``M`` with ``P(c > M) <= mass`` and ``E[c; c > M] <= mean_part``, provably.
+
+    Markov's inequality on falling factorials: for ``c > M`` and ``1 <= k <= M``,
+    ``c^(k) >= (M+1)^(k)`` and ``c^(k+1) >= c M^(k)``, so
+    ``P(c > M) <= E[c^(k)] / (M+1)^(k)`` and ``E[c; c > M] <= E[c^(k+1)] / M^(k)``; the
+    best ``k <= 64`` is taken.
+    """
+    log_moment = [log_factorial_moment(k, *params) for k in range(66)]
+
+    def log_falling(m: int, k: int) -> float:
+        return math.lgamma(m + 1) - math.lgamma(m - k + 1)
+
+    def enough(m: int) -> bool:
+        ks = range(1, min(64, m) + 1)
+        tail_mass = min(log_moment[k] - log_falling(m + 1, k) for k in ks)
+        tail_mean = min(log_moment[k + 1] - log_falling(m, k) for k in ks)
+        return tail_mass <= math.log(mass) and tail_mean <= math.log(mean_part)
+
+    hi = 1
+    while not enough(hi):
+        hi *= 2
+    lo = hi // 2  # not enough (or 0)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if enough(mid) else (mid, hi)
+    return hi
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     alpha=log_uniform(0.05, 50.0),
@@ -147,13 +198,32 @@ def test_cdf_is_the_running_sum_and_monotone(
 def test_mean_is_the_iterated_expectation(
     alpha: float, beta: float, a: float, b: float, horizon: float
 ) -> None:
-    """E[c] = a/(a+b) * alpha/beta * horizon (the paper's iterated expectation)."""
+    """E[c] = a/(a+b) * alpha/beta * horizon (the paper's iterated expectation).
+
+    The pmf is truncated where the tail provably holds at most 1e-12 of the mass and 1e-10 of
+    the mean, so on every example the truncated sums must match the untruncated values.
+    """
     mean = a / (a + b) * alpha / beta * horizon
-    pmf = arrival_pmf(alpha, beta, a, b, horizon, max_count=200)
-    # Only where the truncated tail is provably negligible: P(c > 200) <= E[c] / 201.
-    if mean / 201 < 1e-12:
-        assert float(pmf.sum()) == pytest.approx(1.0, abs=1e-10)
-        assert float(np.arange(201) @ pmf) == pytest.approx(mean, rel=1e-8, abs=1e-12)
+    params = (alpha, beta, a, b, horizon)
+    max_count = truncation_for(params, mass=1e-12, mean_part=1e-10 * mean)
+    assert max_count <= 2000  # the box keeps the check cheap
+    pmf = arrival_pmf(*params, max_count=max_count)
+    assert float(pmf.sum()) == pytest.approx(1.0, abs=1e-10)
+    assert float(np.arange(max_count + 1) @ pmf) == pytest.approx(mean, rel=1e-8)
+
+
+def test_truncation_bound_is_sharp_enough_and_sound() -> None:
+    """The bound of the mean test on a case with a closed form: alpha = a = b = 1, z = 1.
+
+    There ``P(c) = integral_0^1 p**c / (1 + p)**(c + 1) dp``; the tail beyond the chosen
+    truncation must be below the bound, and the truncation not absurdly far out.
+    """
+    params = (1.0, 1.0, 1.0, 1.0, 1.0)
+    m = truncation_for(params, mass=1e-12, mean_part=1e-10 * 0.5)
+    with mp.workdps(30):
+        tail = float(mp.quad(lambda p: (p / (1 + p)) ** (m + 1), [0, 1]))  # P(c > m)
+    assert 0 < tail <= 1e-12
+    assert m < 200
 
 
 def test_broadcasting_matches_elementwise_calls() -> None:

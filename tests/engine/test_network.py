@@ -227,10 +227,19 @@ BAD_GRAPHS: list[tuple[str, Any, str]] = [
     ("missing node id", lambda d: d["nodes"][1].pop("id"), r"nodes\[1\] is missing 'id'"),
     ("missing x", lambda d: d["nodes"][2].pop("x"), r"nodes\[2\] is missing 'x'"),
     ("bool node id", lambda d: d["nodes"][0].update(id=True), r"nodes\[0\]"),
-    ("duplicate node id", lambda d: d["nodes"][2].update(id="a"), "duplicate node id 'a'"),
+    (
+        "duplicate node id",
+        lambda d: d["nodes"][2].update(id="a"),
+        r"duplicate node id 'a' \(nodes\[2\]\)",
+    ),
     ("nan coordinate", lambda d: d["nodes"][1].update(y=math.nan), "node 'b' .*non-finite"),
     ("inf coordinate", lambda d: d["nodes"][2].update(x=math.inf), "node 'c' .*non-finite"),
     ("string coordinate", lambda d: d["nodes"][2].update(x="1"), r"nodes\[2\]\['x'\]"),
+    (
+        "complex coordinate",
+        lambda d: d["nodes"][1].update(y=np.complex128(100.0)),
+        r"nodes\[1\]\['y'\] must be a real number",
+    ),
     (
         "unknown destination",
         lambda d: d["links"][2].update(destination="q"),
@@ -246,6 +255,11 @@ BAD_GRAPHS: list[tuple[str, Any, str]] = [
     ("negative length", lambda d: d["links"][2].update(length=-5.0), "link 'b->c' .*length"),
     ("nan length", lambda d: d["links"][3].update(length=math.nan), "link 'c->a' .*length"),
     ("inf length", lambda d: d["links"][0].update(length=math.inf), "link 'a->b' .*length"),
+    (
+        "complex length",
+        lambda d: d["links"][2].update(length=np.complex128(100.0)),
+        "link 'b->c' length must be a real number",
+    ),
     ("unknown kind", lambda d: d["links"][0].update(kind="road"), "link 'a->b' .*kind 'road'"),
     ("missing kind", lambda d: d["links"][0].pop("kind"), r"links\[0\] is missing 'kind'"),
     (
@@ -256,7 +270,7 @@ BAD_GRAPHS: list[tuple[str, Any, str]] = [
     (
         "duplicate link id",
         lambda d: d["links"].append(_link("a", "c", id="b->a")),
-        "duplicate link id 'b->a'",
+        r"duplicate link id 'b->a' \(links\[4\]\)",
     ),
     ("no nodes", lambda d: d.update(nodes=[], links=[]), "no nodes"),
     ("no links", lambda d: d.update(nodes=[_node("a")], links=[]), "no links"),
@@ -317,6 +331,12 @@ def test_bad_route_settings(kwargs: dict[str, Any], name: str) -> None:
 def test_bad_speeds(kwargs: dict[str, Any], name: str) -> None:
     with pytest.raises(ValueError, match=f"Speeds.{name}"):
         Speeds(**kwargs)
+
+
+@pytest.mark.parametrize("name", ["street", "path", "pedestrian"])
+def test_complex_speeds_are_refused(name: str) -> None:
+    with pytest.raises(ValueError, match=rf"Speeds\.{name} must be a real number"):
+        Speeds(**{name: np.complex128(2.0)})  # type: ignore[arg-type]
 
 
 def test_array_constructor_validation() -> None:
@@ -485,6 +505,7 @@ def test_grid_network_random_lengths() -> None:
         ((2, 0), {}, "cols"),
         ((2, 2), {"spacing": 0.0}, "spacing"),
         ((2, 2), {"path_every": -1}, "path_every"),
+        ((2, 2), {"spacing": np.complex128(100.0)}, "spacing"),
     ],
 )
 def test_grid_network_validation(args: tuple[int, int], kwargs: dict[str, Any], name: str) -> None:
@@ -523,6 +544,8 @@ def test_random_city_network_shape_and_determinism() -> None:
         ({"jitter": 0.5}, "jitter"),
         ({"path_fraction": 1.5}, "path_fraction"),
         ({"spacing": -1.0}, "spacing"),
+        ({"jitter": np.complex128(0.1)}, "jitter"),
+        ({"path_fraction": np.complex64(0.1)}, "path_fraction"),
     ],
 )
 def test_random_city_network_validation(kwargs: dict[str, Any], name: str) -> None:

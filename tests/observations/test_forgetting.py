@@ -25,8 +25,10 @@ from sqlalchemy import update
 from app.db import create_db_engine, create_session_factory
 from app.main import create_app
 from app.models import ForgettingSum
-from app.observations.forgetting import FRACTION_BITS, Forgetting, split
+from app.observations.forgetting import FRACTION_BITS, Forgetting
 from app.observations.rebuild import rebuild
+from app.store.delta import split
+from app.store.log import LogStore
 from tests.conftest import make_settings, register
 from tests.e2e.server import random_batch
 from tests.observations.reference import new_share
@@ -151,7 +153,7 @@ def _rebuild(url: str, half_life: float | None, *, fix: bool = False) -> list[st
     engine = create_db_engine(url)
     try:
         with create_session_factory(engine).begin() as session:
-            return rebuild(session, 300.0, 5, fix=fix, half_life_s=half_life).differences
+            return rebuild(LogStore(session, 5), 300.0, fix=fix, half_life_s=half_life).differences
     finally:
         engine.dispose()
 

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.dispatching.routes import route_ahead, route_done
-from app.engine import grid_network
+from app.engine import grid_network, route_ahead, route_done
 
 NET = grid_network(3, 3)
 DEST = NET.link_destination

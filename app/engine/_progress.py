@@ -1,4 +1,4 @@
-"""Where an explorer is on its route, from what it reported: pure helpers of the dispatcher.
+"""Where an explorer is on its order route, from what it reported (see :mod:`app.engine._routes`).
 
 A vehicle reports the node it is at and the links it drove (their link counts), never a position
 along its route.  The last link it drove into its current node tells the two apart when a route
