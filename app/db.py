@@ -75,7 +75,7 @@ def writer_slots(engine: Engine) -> int:
 
     One on SQLite (its writer engine has one connection: ``BEGIN IMMEDIATE`` serialises
     writers anyway), else the pool's steady size (its overflow is left to unguarded users).
-    :class:`app.runtime.WriteGate` admits this many requests to the writer at a time.
+    :class:`app.write_gate.WriteGate` admits this many requests to the writer at a time.
     """
     if engine.dialect.name == "sqlite":
         return 1

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 from pydantic import BaseModel, Field
+
+from app.vocabulary import OrderKind, VehicleState
 
 __all__ = ["FleetVehiclePublic", "HailsPublic"]
 
@@ -14,12 +14,12 @@ class FleetVehiclePublic(BaseModel):
 
     id: str
     name: str
-    state: Literal["free", "serving"]
+    state: VehicleState
     node: str | None = Field(description="node of its latest report")
     x: float | None = Field(description="reported position in metres (else the node's)")
     y: float | None
     state_time: float | None
-    kind: Literal["wait", "route", "serve", "idle"] = Field(
+    kind: OrderKind = Field(
         description="its stored order: wait at `target`; drive `route`; serving; or none yet"
     )
     target: str | None = Field(None, description="the node to wait at (`kind` wait)")

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 from pydantic import BaseModel, Field
+
+from app.vocabulary import OrderKind
 
 __all__ = [
     "AssignmentPublic",
@@ -24,7 +24,7 @@ class AssignmentPublic(BaseModel):
     horizon: int = Field(description="index of the planning horizon (event time // horizon)")
     horizon_start: float
     horizon_end: float
-    kind: Literal["wait", "route", "serve", "idle"] = Field(
+    kind: OrderKind = Field(
         description="wait at `node`; drive `route`; carrying a customer; or no position yet"
     )
     node: str | None = None

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
-from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from app.vocabulary import VehicleState
 
 __all__ = [
     "BatchAck",
@@ -72,7 +73,7 @@ class StatusIn(BaseModel):
     model_config = _STRICT
 
     node: str = Field(min_length=1, max_length=64)
-    state: Literal["free", "serving"]
+    state: VehicleState
     x: float | None = Field(None, ge=-1e7, le=1e7)
     y: float | None = Field(None, ge=-1e7, le=1e7)
     time: float = _TIME

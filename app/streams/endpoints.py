@@ -16,7 +16,7 @@
 A refused token is closed with code 1008 (policy violation) right after the handshake, the
 reason saying why.  Messages from the client are ignored.  All database and serialization work
 runs in the thread pool (:mod:`app.streams.service`); computing a message may plan and assign, so
-it first takes a turn at the runtime's write gate (see :class:`app.runtime.WriteGate`).
+it first takes a turn at the runtime's write gate (see :class:`app.write_gate.WriteGate`).
 """
 
 from __future__ import annotations

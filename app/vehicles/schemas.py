@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
-
 from pydantic import BaseModel, ConfigDict, Field
+
+from app.vocabulary import VehicleState
 
 __all__ = ["VehicleCreate", "VehicleCreated", "VehiclePublic"]
 
@@ -27,7 +27,7 @@ class VehicleCreated(BaseModel):
 class VehiclePublic(BaseModel):
     id: str
     name: str
-    state: Literal["free", "serving"]
+    state: VehicleState
     node: str | None
     x: float | None
     y: float | None
