@@ -14,7 +14,7 @@ import numpy as np
 from app.cli import run
 from app.engine import PLANNERS, random_city_network
 from app.settings import DEFAULT_PLANNER
-from sim_client.experiments.paper import add_subcommand as add_experiment_subcommand
+from sim_client.experiments._commands import add_subcommand as add_experiment_subcommand
 from sim_client.options import DispatchOptions, add_arguments
 
 __all__ = ["main"]

@@ -21,12 +21,26 @@ import ipaddress
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import httpx
 import numpy as np
 
-from app.engine import Speeds
+from app.engine import Network
+from app.engine._validation import integer, positive_float
+from app.vocabulary import VehicleState
+from sim_client.world._sensors import (
+    Batch,
+    Dropoff,
+    NodeObservation,
+    Pickup,
+    batch,
+    dropoff,
+    link_count,
+    node_observation,
+    pickup,
+    status,
+)
 
 __all__ = ["LoadSummary", "OperationStats", "check_loopback", "run_load"]
 
@@ -243,50 +257,26 @@ async def _call(
 class _World:
     """The served network as the shuttles drive it, and the pedestrian rates they count."""
 
-    nodes: list[str]
-    out_links: dict[str, list[int]]
-    link_ids: list[str]
-    link_origin: list[str]
-    link_destination: list[str]
-    drive_s: np.ndarray
-    link_rate: np.ndarray
-    node_rate: dict[str, float]
+    network: Network
+    link_rate: list[float]
+    node_rate: list[float]
 
     @classmethod
-    def from_network(cls, net: Json, rng: np.random.Generator) -> _World:
-        speeds = Speeds()
-        links = net["links"]
-        nodes = [n["id"] for n in net["nodes"]]
-        out: dict[str, list[int]] = {n: [] for n in nodes}
-        for i, link in enumerate(links):
-            out[link["origin"]].append(i)
-        drive = np.array(
-            [
-                link["length"] / (speeds.street if link["kind"] == "street" else speeds.path)
-                for link in links
-            ]
-        )
-        link_rate = rng.gamma(1.0, 1.0 / 60.0, len(links))
-        node_rate = dict(zip(nodes, rng.gamma(1.0, 1.0 / 60.0, len(nodes)).tolist(), strict=True))
-        return cls(
-            nodes=nodes,
-            out_links=out,
-            link_ids=[link["id"] for link in links],
-            link_origin=[link["origin"] for link in links],
-            link_destination=[link["destination"] for link in links],
-            drive_s=drive,
-            link_rate=link_rate,
-            node_rate=node_rate,
-        )
+    def from_network(cls, data: Json, rng: np.random.Generator) -> _World:
+        """The network of a ``NetworkPublic`` body, and rates drawn from `rng`."""
+        net = Network.from_dict(data)
+        link_rate = rng.gamma(1.0, 1.0 / 60.0, net.n_links).tolist()
+        node_rate = rng.gamma(1.0, 1.0 / 60.0, net.n_nodes).tolist()
+        return cls(network=net, link_rate=link_rate, node_rate=node_rate)
 
 
 @dataclass
 class _Shuttle:
-    """One simulated vehicle's state between its batches."""
+    """One simulated vehicle's state between its batches (`node` is a node index)."""
 
     world: _World
     rng: np.random.Generator
-    node: str
+    node: int
     clock: float
     seq: int = 0
     serving_links: int = 0
@@ -296,54 +286,54 @@ class _Shuttle:
         """Drive the route of `order` next if it starts where the shuttle is."""
         if not order or order.get("kind") != "route" or not order.get("route"):
             return
-        index = {lid: i for i, lid in enumerate(self.world.link_ids)}
-        route = [index[lid] for lid in order["route"] if lid in index]
-        if route and self.world.link_origin[route[0]] == self.node:
+        net = self.world.network
+        route = []
+        for link_id in order["route"]:
+            try:
+                route.append(net.link_index(link_id))
+            except ValueError:
+                continue  # a link of another network: skipped
+        if route and int(net.link_origin[route[0]]) == self.node:
             self.planned = route
 
-    def next_batch(self) -> Json:
+    def next_batch(self) -> Batch:
         """Drive one link (and sometimes wait at its end); the batch that reports it."""
         w, rng = self.world, self.rng
+        net = w.network
         self.seq += 1
-        link = self.planned.pop(0) if self.planned else int(rng.choice(w.out_links[self.node]))
-        window = float(w.drive_s[link])
+        link = self.planned.pop(0) if self.planned else int(rng.choice(net.out_links(self.node)))
+        window = float(net.link_time[link])
         start = self.clock
         self.clock = round(start + window, 3)
-        self.node = w.link_destination[link]
-        batch: Json = {
-            "seq": self.seq,
-            "link_counts": [
-                {
-                    "link": w.link_ids[link],
-                    "pedestrians": int(rng.poisson(w.link_rate[link] * window)),
-                    "window_s": round(window, 3),
-                    "time": self.clock,
-                }
-            ],
-        }
+        self.node = int(net.link_destination[link])
+        node_id = net.node_ids[self.node]
+        seen_on_link = int(rng.poisson(w.link_rate[link] * window))
+        counts = [link_count(net.link_ids[link], seen_on_link, round(window, 3), self.clock)]
+        dropoffs: list[Dropoff] = []
+        pickups: list[Pickup] = []
+        observations: list[NodeObservation] = []
         if self.serving_links > 0:
             self.serving_links -= 1
             if self.serving_links == 0:
-                batch["dropoffs"] = [{"node": self.node, "time": self.clock}]
+                dropoffs.append(dropoff(node_id, self.clock))
         elif rng.random() < _PICKUP_PROBABILITY:
             self.serving_links = int(rng.integers(1, 5))
             self.planned = []
-            batch["pickups"] = [{"node": self.node, "time": self.clock}]
+            pickups.append(pickup(node_id, self.clock))
         elif rng.random() < _NODE_OBSERVATION_PROBABILITY:
             self.clock = round(self.clock + _NODE_WAIT_S, 3)
             seen = int(rng.poisson(w.node_rate[self.node] * _NODE_WAIT_S))
-            batch["node_observations"] = [
-                {
-                    "node": self.node,
-                    "non_customers": seen,
-                    "window_s": _NODE_WAIT_S,
-                    "time": self.clock,
-                }
-            ]
-        state = "serving" if self.serving_links > 0 else "free"
-        batch["status"] = {"node": self.node, "state": state, "time": self.clock}
-        batch["event_time"] = self.clock
-        return batch
+            observations.append(node_observation(node_id, seen, _NODE_WAIT_S, self.clock))
+        state: VehicleState = "serving" if self.serving_links > 0 else "free"
+        return batch(
+            self.seq,
+            self.clock,
+            link_counts=counts,
+            node_observations=observations,
+            pickups=pickups,
+            dropoffs=dropoffs,
+            status=status(node_id, state, self.clock),
+        )
 
 
 async def _drive(
@@ -373,9 +363,8 @@ async def _drive(
         rec.registered += 1
         vid = created["id"]
         auth = {"Authorization": f"Bearer {created['token']}"}
-        shuttle = _Shuttle(
-            world, rng, node=str(rng.choice(world.nodes)), clock=float(rng.uniform(0.0, 60.0))
-        )
+        node = int(rng.choice(world.network.n_nodes))
+        shuttle = _Shuttle(world, rng, node=node, clock=float(rng.uniform(0.0, 60.0)))
         loop = asyncio.get_running_loop()
         next_report = loop.time() + rng.exponential(1.0 / rate_hz)
         next_fetch = loop.time() + rng.exponential(1.0 / fetch_rate_hz)
@@ -391,7 +380,7 @@ async def _drive(
                     "POST",
                     f"/v1/vehicles/{vid}/observations",
                     headers=auth,
-                    body=shuttle.next_batch(),
+                    body=cast(Json, shuttle.next_batch()),
                 )
                 next_report = max(next_report, loop.time()) + rng.exponential(1.0 / rate_hz)
             else:
@@ -500,20 +489,6 @@ async def _load(
     )
 
 
-def _positive(value: float, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    if not np.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return float(value)
-
-
-def _count(value: int, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return int(value)
-
-
 def run_load(
     url: str,
     *,
@@ -565,13 +540,15 @@ def run_load(
         If `url` is not on a loopback host, or an argument is out of range (named).
     """
     url = check_loopback(url)
-    vehicles = _count(vehicles, "vehicles")
-    max_requests = _count(max_requests, "max_requests")
-    duration_s = _positive(duration_s, "duration_s")
-    rate_hz = _positive(rate_hz, "rate_hz")
-    fetch_rate_hz = _positive(fetch_rate_hz, "fetch_rate_hz")
-    timeout = _positive(timeout, "timeout")
-    connections = vehicles + 1 if connections is None else _count(connections, "connections")
+    vehicles = integer(vehicles, "vehicles", low=1)
+    max_requests = integer(max_requests, "max_requests", low=1)
+    duration_s = positive_float(duration_s, "duration_s")
+    rate_hz = positive_float(rate_hz, "rate_hz")
+    fetch_rate_hz = positive_float(fetch_rate_hz, "fetch_rate_hz")
+    timeout = positive_float(timeout, "timeout")
+    connections = (
+        vehicles + 1 if connections is None else integer(connections, "connections", low=1)
+    )
     if not isinstance(admin_token, str) or not admin_token:
         raise ValueError("admin_token must be a non-empty string")
     if not isinstance(rng, np.random.Generator):

@@ -10,22 +10,18 @@ stationary counter starts from (:meth:`DispatchOptions.prior`), so the two can n
 from __future__ import annotations
 
 import argparse
-import math
 from dataclasses import dataclass
 from typing import Any
 
 from app.engine import Network, Prior
+from app.engine._validation import positive_float
 
 __all__ = ["DispatchOptions", "add_arguments"]
 
 
 def _positive(value: float | None, name: str) -> None:
-    if value is None:
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    if not (math.isfinite(value) and value > 0.0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    if value is not None:
+        positive_float(value, name)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -8,10 +8,10 @@ clock; the events, and therefore the trace, are the same as :meth:`World.run`'s.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 
+from app.engine._validation import positive_float
 from sim_client.transport import Transport
 from sim_client.world import EpisodeResult, World
 
@@ -56,11 +56,8 @@ def run_paced(
     ValueError
         If `speed` or `max_sleep_s` is out of range (or as :meth:`World.start`).
     """
-    for name, value in (("speed", speed), ("max_sleep_s", max_sleep_s)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{name} must be a number, got {value!r}")
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    speed = positive_float(speed, "speed")
+    max_sleep_s = positive_float(max_sleep_s, "max_sleep_s")
     world.start(transport, until=until)
     origin = clock()
     reached = 0.0

@@ -27,6 +27,7 @@ from typing import Any, Final
 import numpy as np
 
 from app.engine import PLANNERS
+from app.engine._validation import integer
 from app.settings import DEFAULT_PLANNER
 from sim_client.options import DispatchOptions
 
@@ -83,10 +84,8 @@ class DriftConfig:
     customer_fraction: float = 0.5
 
     def __post_init__(self) -> None:
-        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 2:
-            raise ValueError(f"runs must be an integer >= 2 (a paired SE), got {self.runs!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        integer(self.runs, "runs", low=2, allow_numpy=False)  # two at least: a paired SE
+        integer(self.seed, "seed", allow_numpy=False)
         for name in ("duration_s", "half_life_s"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):

@@ -24,6 +24,7 @@ import numpy.typing as npt
 from scipy import stats
 
 from app.engine import allocate, allocation_cost, chance_cost_matrix, expected_value_cost
+from app.engine._validation import integer
 
 __all__ = ["DEFAULT_STDS", "nb_cdf", "planner_comparison", "sample_arrivals"]
 
@@ -90,8 +91,7 @@ def nb_cdf(mean: float, std: float, *, n_nodes: int) -> FloatArray:
     (2, True)
     """
     _check(mean, std)
-    if isinstance(n_nodes, bool) or not isinstance(n_nodes, int) or n_nodes < 1:
-        raise ValueError(f"n_nodes must be a positive integer, got {n_nodes!r}")
+    integer(n_nodes, "n_nodes", low=1, allow_numpy=False)
     dist = _distribution(mean, std)
     last = int(dist.ppf(_CDF_MASS))
     row = np.minimum(np.asarray(dist.cdf(np.arange(last + 1)), dtype=np.float64), 1.0)
@@ -133,8 +133,7 @@ def sample_arrivals(
     """
     _check(mean, std)
     for name, value in (("n_nodes", n_nodes), ("n_samples", n_samples)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        integer(value, name, low=1, allow_numpy=False)
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     var = std * std

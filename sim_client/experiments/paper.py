@@ -21,12 +21,9 @@ come back in submission order, so the output does not depend on the backend or j
 
 from __future__ import annotations
 
-import argparse
-import importlib.util
 import json
 import math
 import os
-import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -35,9 +32,9 @@ from typing import Any, Final, TypeVar
 import numpy as np
 
 from app.engine import PLANNERS, Prior
+from app.engine._validation import integer
 from sim_client.experiments._planner_comparison import DEFAULT_STDS, planner_comparison
 from sim_client.options import DispatchOptions
-from sim_client.options import add_arguments as add_dispatch_arguments
 from sim_client.scenarios import scenario as make_scenario
 
 __all__ = [
@@ -47,7 +44,6 @@ __all__ = [
     "EpisodeFn",
     "EpisodeSpec",
     "PaperConfig",
-    "add_subcommand",
     "episode_specs",
     "run_episode",
     "run_paper",
@@ -226,15 +222,10 @@ class PaperConfig:
 
     def __post_init__(self) -> None:
         for name in ("runs", "samples"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        for name in ("seed", "scenario_seed"):
-            value = getattr(self, name)
-            if name == "scenario_seed" and value is None:
-                continue
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+            integer(getattr(self, name), name, low=1, allow_numpy=False)
+        integer(self.seed, "seed", allow_numpy=False)
+        if self.scenario_seed is not None:
+            integer(self.scenario_seed, "scenario_seed", allow_numpy=False)
         if not self.experiments or any(e not in EXPERIMENTS for e in self.experiments):
             raise ValueError(
                 f"experiments must be a non-empty subset of {EXPERIMENTS}, got {self.experiments}"
@@ -449,8 +440,7 @@ def run_episode(spec: EpisodeSpec) -> dict[str, Any]:
 
 
 def _check_jobs(n_jobs: int, backend: str, scheduler: str | None) -> None:
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs < 1:
-        raise ValueError(f"n_jobs must be a positive integer, got {n_jobs!r}")
+    integer(n_jobs, "n_jobs", low=1, allow_numpy=False)
     if backend not in ("loky", "dask"):
         raise ValueError(f"backend must be 'loky' or 'dask', got {backend!r}")
     if backend == "dask" and not scheduler:
@@ -774,133 +764,3 @@ def write_outputs(
     figures = write_figures(clean, out)
     report = write_report(clean, out / "report.md", figures=[f.name for f in figures], notes=notes)
     return [path, *figures, report]
-
-
-def _csv(text: str) -> tuple[str, ...]:
-    return tuple(part.strip() for part in text.split(",") if part.strip())
-
-
-def _cli(args: argparse.Namespace) -> int:
-    experiments = _csv(args.experiments)
-    config = PaperConfig(
-        runs=args.runs,
-        seed=args.seed,
-        experiments=experiments,
-        scenario=args.scenario,
-        scenario_seed=args.scenario_seed,
-        samples=args.samples,
-        waiting_link_counts=args.waiting_link_counts,
-        prior_link_alpha=args.prior_link_alpha,
-        prior_link_beta=args.prior_link_beta,
-        prior_fraction_a=args.prior_fraction_a,
-        prior_fraction_b=args.prior_fraction_b,
-        customer_fraction=args.customer_fraction,
-        planners=OUR_PLANNERS if args.planners is None else _csv(args.planners),
-    )
-    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
-    _check_jobs(jobs, args.backend, args.scheduler)
-    if episode_specs(config) and importlib.util.find_spec("sim_client.world") is None:
-        raise ValueError(
-            "experiments estimation and ride_hailing need sim_client.world, which is not "
-            "installed; run --experiments planner_comparison"
-        )
-    results = run_paper(
-        config, n_jobs=jobs, backend=args.backend, scheduler=args.scheduler, progress=True
-    )
-    notes = Path(args.notes).read_text() if args.notes else None
-    for path in write_outputs(results, args.out, notes=notes):
-        print(path, file=sys.stderr)
-    return 0
-
-
-def _sensitivity_cli(args: argparse.Namespace) -> int:
-    from sim_client.experiments._sensitivity import run_sensitivity, write_sensitivity
-
-    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
-    _check_jobs(jobs, "loky", None)
-    base = PaperConfig(runs=args.runs, seed=args.seed, scenario=args.scenario)
-    results = run_sensitivity(base, n_jobs=jobs, progress=True)
-    for path in write_sensitivity(results, args.out):
-        print(path, file=sys.stderr)
-    return 0
-
-
-def _report_cli(args: argparse.Namespace) -> int:
-    results = json.loads((Path(args.dir) / "results.json").read_text())
-    notes = Path(args.notes).read_text() if args.notes else None
-    for path in write_outputs(results, args.dir, notes=notes):
-        print(path, file=sys.stderr)
-    return 0
-
-
-def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add ``experiment paper`` to a ``hailfleet-sim`` subparser set.
-
-    Parameters
-    ----------
-    sub : argparse subparsers
-        The top-level ``add_subparsers()`` result.
-    """
-    experiment = sub.add_parser("experiment", help="reproduce the paper's experiments")
-    exp_sub = experiment.add_subparsers(dest="experiment_command", required=True)
-    paper = exp_sub.add_parser(
-        "paper",
-        help="estimation, ride hailing and planner comparison; results.json, figures, report",
-    )
-    paper.add_argument("--runs", type=int, default=100, help="runs per planner (default 100)")
-    paper.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    paper.add_argument("--out", required=True, help="output directory")
-    paper.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
-    paper.add_argument("--backend", choices=("loky", "dask"), default="loky")
-    paper.add_argument("--scheduler", default=None, help="Dask scheduler address (dask backend)")
-    paper.add_argument(
-        "--experiments",
-        default=",".join(EXPERIMENTS),
-        help=f"comma-separated subset of {','.join(EXPERIMENTS)} (default all)",
-    )
-    paper.add_argument(
-        "--samples", type=int, default=1000, help="planner-comparison samples (default 1000)"
-    )
-    paper.add_argument(
-        "--scenario-seed",
-        type=int,
-        default=None,
-        help="fix every run's routes to this seed (default: each run draws its own routes)",
-    )
-    paper.add_argument(
-        "--scenario", choices=_SCENARIOS, default="paper-campus", help="network (paper-campus)"
-    )
-    paper.add_argument(
-        "--customer-fraction",
-        type=float,
-        default=0.5,
-        help="customer fraction of the three customer routes (0.5)",
-    )
-    paper.add_argument(
-        "--planners",
-        default=None,
-        help=f"comma-separated planners beyond the paper's (default all: {','.join(OUR_PLANNERS)};"
-        " empty: none)",
-    )
-    add_dispatch_arguments(paper, eta=False)
-    paper.add_argument("--notes", default=None, help="markdown file for the report's Investigation")
-    paper.set_defaults(func=_cli)
-    sens = exp_sub.add_parser(
-        "sensitivity",
-        help="the ride-hailing result with other priors, customer fractions and sensors",
-    )
-    sens.add_argument("--runs", type=int, default=40, help="runs per case (default 40)")
-    sens.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    sens.add_argument("--out", required=True, help="output directory")
-    sens.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
-    sens.add_argument("--scenario", choices=_SCENARIOS, default="paper-campus")
-    sens.set_defaults(func=_sensitivity_cli)
-    from sim_client.experiments._drift import add_subcommand as add_drift_subcommand
-
-    add_drift_subcommand(exp_sub)
-    again = exp_sub.add_parser(
-        "report", help="write the figures and report.md again from DIR/results.json"
-    )
-    again.add_argument("dir", help="an experiment paper output directory")
-    again.add_argument("--notes", default=None, help="markdown file for the report's Investigation")
-    again.set_defaults(func=_report_cli)

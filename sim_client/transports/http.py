@@ -22,6 +22,8 @@ import httpx
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 from websockets.sync.client import ClientConnection, connect
 
+from app.engine._validation import integer
+
 __all__ = ["HttpTransport", "ServiceError"]
 
 Json = dict[str, Any]
@@ -183,8 +185,7 @@ class HttpTransport:
             raise ValueError("admin_token must be a non-empty string")
         if not timeout > 0:
             raise ValueError(f"timeout must be positive, got {timeout!r}")
-        if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
-            raise ValueError(f"retries must be a non-negative int, got {retries!r}")
+        integer(retries, "retries", allow_numpy=False)
         if not backoff_s >= 0:
             raise ValueError(f"backoff_s must be non-negative, got {backoff_s!r}")
         self.url = str(base).rstrip("/")

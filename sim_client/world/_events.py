@@ -13,6 +13,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from app.engine._validation import real_number
+
 __all__ = ["EventQueue"]
 
 
@@ -43,12 +45,11 @@ class EventQueue:
     __slots__ = ("_heap", "_now", "_seq")
 
     def __init__(self, start: float = 0.0) -> None:
-        if isinstance(start, bool) or not isinstance(start, (int, float)):
-            raise ValueError(f"start must be a number, got {start!r}")
-        if not math.isfinite(start):
+        now = real_number(start, "start")
+        if not math.isfinite(now):
             raise ValueError(f"start must be finite, got {start}")
         self._heap: list[tuple[float, int, int, Callable[..., None], tuple[Any, ...]]] = []
-        self._now = float(start)
+        self._now = now
         self._seq = 0
 
     @property

@@ -25,7 +25,7 @@ from datetime import datetime
 from os import PathLike
 from typing import Final
 
-import numpy as np
+from app.engine._validation import integer, real_number
 
 __all__ = [
     "MELBOURNE_HOURLY_MEANS",
@@ -72,9 +72,7 @@ System's hourly counts of 2015-2016 (via the R package tsibble's ``pedestrian`` 
 
 
 def _finite(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    out = float(value)
+    out = real_number(value, name)
     if not math.isfinite(out):
         raise ValueError(f"{name} must be finite, got {value!r}")
     return out
@@ -172,9 +170,7 @@ class RateProfile:
         return all(f == 1.0 for row in self.factors for f in row)
 
     def _row(self, route: int) -> tuple[float, ...]:
-        if isinstance(route, bool) or not isinstance(route, (int, np.integer)) or route < 0:
-            raise ValueError(f"route must be a non-negative integer, got {route!r}")
-        return self.factors[int(route) % len(self.factors)]
+        return self.factors[integer(route, "route") % len(self.factors)]
 
     def factor(self, route: int, t: float) -> float:
         """Multiplier of route `route`'s rate at time `t`.
@@ -359,27 +355,26 @@ def diurnal_profile(duration_s: float, *, first_hour: int = 7, last_hour: int = 
     True
     """
     duration = _duration(duration_s)
-    for name, value in (("first_hour", first_hour), ("last_hour", last_hour)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise ValueError(f"{name} must be an integer, got {value!r}")
-    if not 0 <= first_hour < last_hour <= 24:
+    first = integer(first_hour, "first_hour")
+    last = integer(last_hour, "last_hour")
+    if not first < last <= 24:
         raise ValueError(
             f"first_hour and last_hour must satisfy 0 <= first_hour < last_hour <= 24, "
             f"got {first_hour!r} and {last_hour!r}"
         )
-    n = int(last_hour) - int(first_hour)
+    n = last - first
     piece = duration / n
     rows = []
     for sensor in sorted(MELBOURNE_HOURLY_MEANS):
-        kept = MELBOURNE_HOURLY_MEANS[sensor][first_hour:last_hour]
+        kept = MELBOURNE_HOURLY_MEANS[sensor][first:last]
         mean = math.fsum(kept) / n
         rows.append(tuple(v / mean for v in kept))
     return RateProfile(
         "diurnal",
         tuple(k * piece for k in range(n)),
         tuple(rows),
-        f"Weekday (Mon-Fri) mean hourly pedestrian counts of 2015-2016, hours {first_hour}-"
-        f"{last_hour}, of four City of Melbourne sensors (City of Melbourne Pedestrian Counting "
+        f"Weekday (Mon-Fri) mean hourly pedestrian counts of 2015-2016, hours {first}-"
+        f"{last}, of four City of Melbourne sensors (City of Melbourne Pedestrian Counting "
         "System, via the R package tsibble), each normalised to mean 1.",
     )
 

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from app.engine import Network, Speeds
+from app.engine._validation import integer, real_number
 from app.scenarios import paper_campus_network_data
 from sim_client.world._profiles import RateProfile
 
@@ -17,9 +18,7 @@ __all__ = ["PedestrianRoute", "Scenario", "paper_campus_scenario", "random_route
 
 
 def _number(value: object, name: str, *, low: float, strict: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    out = float(value)
+    out = real_number(value, name)
     if not math.isfinite(out) or out < low or (strict and out == low):
         bound = f"> {low}" if strict else f">= {low}"
         raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
@@ -97,8 +96,8 @@ class Scenario:
     pickup_radius_m : float, default 20.0
         A free vehicle this close to a waiting customer's node serves them, ``>= 0`` (the
         paper's 20 m).  The world treats reaching the node as coming within the radius; a
-        node observation's window is the customers' wait, not a time in the radius (see the
-        Sensors notes of :mod:`sim_client.world._world`).
+        node observation's window is the customers' wait, not a time in the radius (see
+        :mod:`sim_client.world._sensors`).
     profile : RateProfile, optional
         How the routes' rates vary over the episode: route ``r`` arrives at rate
         ``gamma_r * profile.factor(r, t)`` (see :mod:`sim_client.world._profiles`).  ``None``
@@ -138,10 +137,7 @@ class Scenario:
                 if end not in nodes:
                     raise ValueError(f"Scenario.routes[{i}]: unknown node {end!r}")
         for name in ("n_vehicles", "route_links"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"Scenario.{name} must be an integer >= 1, got {value!r}")
-            object.__setattr__(self, name, int(value))
+            object.__setattr__(self, name, integer(getattr(self, name), f"Scenario.{name}", low=1))
         if self.n_vehicles > len(nodes):
             raise ValueError(
                 f"Scenario.n_vehicles = {self.n_vehicles} exceeds the {len(nodes)} nodes"
@@ -227,19 +223,14 @@ def random_routes_scenario(
         If `seed` is not a non-negative integer, `customer_fraction` is outside (0, 1], or
         the network has fewer than 10 nodes.
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    if (
-        isinstance(customer_fraction, bool)
-        or not isinstance(customer_fraction, (int, float))
-        or not 0.0 < customer_fraction <= 1.0
-    ):
+    seed = integer(seed, "seed")
+    if not 0.0 < real_number(customer_fraction, "customer_fraction") <= 1.0:
         raise ValueError(f"customer_fraction must be in (0, 1], got {customer_fraction!r}")
     ids = [str(node["id"]) for node in network_data["nodes"]]
     n = len(ids)
     if n < 10:
         raise ValueError(f"network_data needs at least 10 nodes for ten routes, got {n}")
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(seed)
     origins = [int(o) for o in rng.choice(n, size=10, replace=False)]
     destinations = []
     for o in origins:
@@ -295,8 +286,7 @@ def paper_campus_scenario(
     >>> sorted(r.customer_fraction for r in s.routes)[-4:]
     [0.0, 0.5, 0.5, 0.5]
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = integer(seed, "seed")
     data = paper_campus_network_data(network_seed)
     return random_routes_scenario(
         data, name="paper-campus", seed=seed, customer_fraction=customer_fraction

@@ -7,8 +7,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from app.observations.schemas import BatchCreate
+from app.scenarios import paper_campus_network_data
 from sim_client import cli
-from sim_client.load import check_loopback, run_load
+from sim_client.load import _Shuttle, _World, check_loopback, run_load
 from tests.conftest import ADMIN
 from tests.e2e.server import Server, logged_batches
 
@@ -141,3 +143,33 @@ def test_arguments_are_validated(name: str, value: object) -> None:
     }
     with pytest.raises(ValueError, match=name):
         run_load("http://127.0.0.1:1", **kwargs)  # type: ignore[arg-type]
+
+
+def test_the_shuttles_drive_the_served_network() -> None:
+    """Offline: batches a server accepts, links that continue where the shuttle is."""
+    world = _World.from_network(paper_campus_network_data(), np.random.default_rng(1))
+    net = world.network
+    shuttle = _Shuttle(world, np.random.default_rng(2), node=0, clock=0.0)
+    kinds: set[str] = set()
+    for seq in range(1, 301):
+        before, clock = shuttle.node, shuttle.clock
+        body = shuttle.next_batch()
+        BatchCreate.model_validate(body)
+        assert body["seq"] == seq
+        (count,) = body["link_counts"]
+        link = net.link_index(count["link"])
+        assert int(net.link_origin[link]) == before
+        assert count["window_s"] == round(float(net.link_time[link]), 3)
+        assert count["time"] == round(clock + float(net.link_time[link]), 3)
+        assert body["status"]["node"] == net.node_ids[shuttle.node]
+        assert body["event_time"] == body["status"]["time"] == shuttle.clock
+        kinds.update(k for k in ("node_observations", "pickups", "dropoffs") if body[k])
+    assert kinds == {"node_observations", "pickups", "dropoffs"}
+    # An order's route is followed only if it starts where the shuttle is.
+    here = net.out_links(shuttle.node)[0]
+    elsewhere = next(i for i in range(net.n_links) if net.link_origin[i] != shuttle.node)
+    shuttle.follow({"kind": "route", "route": [net.link_ids[elsewhere]]})
+    assert shuttle.planned == []
+    shuttle.follow({"kind": "route", "route": [net.link_ids[here], "not-a-link"]})
+    assert shuttle.planned == [here]
+    assert shuttle.next_batch()["link_counts"][0]["link"] == net.link_ids[here]

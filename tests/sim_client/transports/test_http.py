@@ -16,10 +16,10 @@ from typing import Any
 
 import pytest
 
-from sim_client.transport import Transport
 from sim_client.transports import HttpTransport, ServiceError
 from tests.conftest import ADMIN
 from tests.e2e.server import Server
+from tests.sim_client.transports.conformance import mismatches
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -67,13 +67,7 @@ def _poll(transport: HttpTransport, done: Any) -> list[dict[str, Any]]:
 
 
 def test_it_is_a_transport() -> None:
-    def as_transport(t: HttpTransport) -> Transport:
-        return t  # mypy checks the signatures
-
-    members = {name for name in vars(Transport) if not name.startswith("_")}
-    assert members
-    assert all(callable(getattr(HttpTransport, name)) for name in members)
-    assert as_transport is not None
+    assert mismatches(HttpTransport) == []
 
 
 def test_network_plan_and_posteriors(transport: HttpTransport, network: dict[str, Any]) -> None:

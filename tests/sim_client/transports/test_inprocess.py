@@ -7,6 +7,7 @@ import pytest
 from app.errors import Conflict, Invalid
 from app.scenarios import paper_campus_network_data
 from sim_client.transports.inprocess import InProcessTransport
+from tests.sim_client.transports.conformance import mismatches
 
 DATA = paper_campus_network_data()
 
@@ -18,6 +19,10 @@ def _status(seq: int, t: float, node: str = "n00", **extra: object) -> dict[str,
         "status": {"node": node, "state": "free", "time": t},
         **extra,
     }
+
+
+def test_it_is_a_transport() -> None:
+    assert mismatches(InProcessTransport) == []
 
 
 def test_reports_are_validated_idempotent_and_pushed() -> None:

@@ -167,9 +167,11 @@ def test_diurnal_factors_are_the_normalised_hourly_means() -> None:
     full = diurnal_profile(16 * 60.0)
     assert max(range(16), key=lambda h: full.factors[3][h]) == 1
     assert full.factor(3, 90.0) > 2.0 > full.factor(0, 90.0)
-    for bad in ({"first_hour": 5, "last_hour": 5}, {"first_hour": -1}, {"last_hour": 25}):
+    for bad in ({"first_hour": 5, "last_hour": 5}, {"last_hour": 25}):
         with pytest.raises(ValueError, match="first_hour and last_hour"):
             diurnal_profile(3600.0, **bad)
+    with pytest.raises(ValueError, match="first_hour must be >= 0"):
+        diurnal_profile(3600.0, first_hour=-1)
     with pytest.raises(ValueError, match="first_hour"):
         diurnal_profile(3600.0, first_hour=7.0)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="duration_s"):

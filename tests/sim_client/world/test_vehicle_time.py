@@ -14,7 +14,6 @@ import pytest
 from app.engine import Network
 from sim_client.transports.inprocess import InProcessTransport
 from sim_client.world import EpisodeResult, World, paper_campus_scenario
-from sim_client.world._world import _vehicle_seconds
 from tests.sim_client.world.fakes import ScriptedTransport
 from tests.sim_client.world.test_world import SURPRISES
 
@@ -132,32 +131,6 @@ def test_the_activities_match_a_scan_of_the_trace(episode: int | str) -> None:
         assert result.vehicle_s["waiting"] > 0 and result.vehicle_s["exploring"] > 0
     if result.served:
         assert result.vehicle_s["serving"] > 0
-
-
-def test_the_split_of_a_hand_made_trace() -> None:
-    trace: list[tuple[Any, ...]] = [
-        (0.0, "report", 0, 1),
-        (0.0, "order", 0, "route", 1),
-        (0.0, "order", 1, "idle", 1),
-        (5.0, "plan", -1, 0, ()),
-        (10.0, "order", 1, "wait", 2),
-        (20.0, "pickup", 0, 3),
-        (20.0, "link", 0, 7),
-        (50.0, "dropoff", 0, 3),
-        (60.0, "order", 0, "serve", 2),
-        (70.0, "walk", -1, 4),
-        (80.0, "order", 1, "route", 3),
-        (80.0, "order", 1, "wait", 4),
-        (90.0, "pickup", 1, 5),
-    ]
-    # vehicle 0: exploring 0-20, serving 20-50, idle 50-100; vehicle 1: idle 0-10,
-    # waiting 10-90, serving 90-100; vehicle 2: idle throughout.
-    assert _vehicle_seconds(trace, 3, 100.0) == {
-        "waiting": 80.0,
-        "exploring": 20.0,
-        "serving": 40.0,
-        "idle": 160.0,
-    }
 
 
 def test_one_route_one_wait_and_idlers_without_customers() -> None:

@@ -263,8 +263,10 @@ class _OnTheLink(ScriptedTransport):
     def plan(self) -> dict[str, Any]:
         out = super().plan()
         net = self.net
-        for v in self.world._vehicles:
-            if v.phase == 2 and not v.serving:
+        fleet = self.world._fleet
+        assert fleet is not None
+        for v in fleet.vehicles:
+            if v.driving and not v.serving:
                 d = int(net.link_destination[v.link])
                 nxt = int(net.out_links(d)[0])
                 self.given[v.index] = (v.link, nxt)
