@@ -118,22 +118,7 @@ def _token(credentials: HTTPAuthorizationCredentials | None) -> str | None:
 
 
 def _check(runtime: Runtime, token: str | None, access: Access, vehicle_id: str | None) -> None:
-    """Raise :func:`app.auth.refusal`'s error, reading in a read transaction of its own (opened
-    only if the decision needs a read)."""
-    s = runtime.settings
-    admin_token = s.admin_token.get_secret_value()
-    if access == "admin" or (access == "read" and s.open_reads):
-        error = refusal(token, access, admin_token=admin_token, open_reads=s.open_reads)
-    else:
-        with runtime.stores.read() as store:
-            error = refusal(
-                token,
-                access,
-                admin_token=admin_token,
-                lookup=store,
-                vehicle_id=vehicle_id,
-                open_reads=s.open_reads,
-            )
+    error = runtime.refusal(token, access, vehicle_id)
     if error is not None:
         raise error
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from app.auth import Access, refusal
 from app.db import POOL_TIMEOUT_S
+from app.errors import DomainError
 from app.group_commit import GroupCommit
 from app.observability import Metrics
 from app.settings import Settings
@@ -42,6 +44,22 @@ class Runtime:
             self.stores,
             max_group=self.settings.group_commit_max if shared else 1,
         )
+
+    def refusal(
+        self, token: str | None, access: Access, vehicle_id: str | None = None
+    ) -> DomainError | None:
+        """:func:`app.auth.refusal` under this process's settings, reading (only if the
+        decision needs to) in a read transaction of its own."""
+        s = self.settings
+        with self.stores.read() as store:  # connects on its first read, if any
+            return refusal(
+                token,
+                access,
+                admin_token=s.admin_token.get_secret_value(),
+                lookup=store,
+                vehicle_id=vehicle_id,
+                open_reads=s.open_reads,
+            )
 
     @classmethod
     def create(cls, settings: Settings) -> Runtime:

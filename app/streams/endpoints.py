@@ -129,7 +129,9 @@ async def assignment_stream(websocket: WebSocket, vehicle_id: str) -> None:
                 now = await watcher.current()
                 if now.revision <= state.revision:
                     continue
-                moved = now.assignment_key(horizon_s) != state.assignment_key(horizon_s)
+                moved = service.assignment_key(now, horizon_s) != service.assignment_key(
+                    state, horizon_s
+                )
                 if not moved and time.monotonic() - checked_at < RECHECK_S:
                     continue
                 state, checked_at = now, time.monotonic()

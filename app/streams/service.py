@@ -12,13 +12,12 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
 from typing import Literal
 
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
-from app.auth import Access, refusal
+from app.auth import Access
 from app.dispatching.schemas import LinkPosteriorPublic, NodePosteriorPublic, PlanPublic
 from app.dispatching.service import Dispatcher
 from app.runtime import Runtime
@@ -26,8 +25,8 @@ from app.store import StateRow
 
 __all__ = [
     "DashboardMessage",
-    "StateView",
     "StateWatcher",
+    "assignment_key",
     "assignment_message",
     "bearer_token",
     "dashboard_message",
@@ -40,46 +39,26 @@ __all__ = [
 # -- the service state --------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class StateView:
-    """The columns of ``service_state`` the streams watch."""
+def assignment_key(state: StateRow, horizon_s: float) -> tuple[int, int, int, int]:
+    """What every assignment change moves: the fleet, its assignment, the horizon.
 
-    revision: int
-    fleet_revision: int
-    assigned_revision: int
-    assigned_horizon: int
-    clock: float
-
-    def assignment_key(self, horizon_s: float) -> tuple[int, int, int, int]:
-        """What every assignment change moves: the fleet, its assignment, the horizon.
-
-        Assignments are recomputed (and their versions bumped) only when the fleet changed
-        since they were made or the clock entered a new horizon, and recomputing records both
-        in this row; so while this key stands still no vehicle's order can have changed, even
-        though the revision moves with every batch.
-        """
-        return (
-            self.fleet_revision,
-            self.assigned_revision,
-            self.assigned_horizon,
-            math.floor(self.clock / horizon_s),
-        )
-
-
-def read_state(runtime: Runtime) -> StateView:
-    """The service state now (one primary-key read in a read-only transaction)."""
-    with runtime.stores.read() as store:
-        return _view(store.state())
-
-
-def _view(state: StateRow) -> StateView:
-    return StateView(
-        state.revision,
+    Assignments are recomputed (and their versions bumped) only when the fleet changed since
+    they were made or the clock entered a new horizon, and recomputing records both in the
+    ``service_state`` row; so while this key stands still no vehicle's order can have changed,
+    even though the revision moves with every batch.
+    """
+    return (
         state.fleet_revision,
         state.assigned_revision,
         state.assigned_horizon,
-        state.clock,
+        math.floor(state.clock / horizon_s),
     )
+
+
+def read_state(runtime: Runtime) -> StateRow:
+    """The service state now (one primary-key read in a read-only transaction)."""
+    with runtime.stores.read() as store:
+        return store.state()
 
 
 class StateWatcher:
@@ -95,15 +74,15 @@ class StateWatcher:
         self.runtime = runtime
         self.interval = interval
         self._lock = threading.Lock()
-        self._value: StateView | None = None
+        self._value: StateRow | None = None
         self._read_at = -math.inf
 
-    def _fresh(self) -> StateView | None:
+    def _fresh(self) -> StateRow | None:
         if time.monotonic() - self._read_at < self.interval:
             return self._value
         return None
 
-    def poll(self) -> StateView:
+    def poll(self) -> StateRow:
         """The state, re-read unless another thread just did (blocking: thread pool only)."""
         with self._lock:
             value = self._fresh()
@@ -112,7 +91,7 @@ class StateWatcher:
                 self._value, self._read_at = value, time.monotonic()
             return value
 
-    async def current(self) -> StateView:
+    async def current(self) -> StateRow:
         """The state as of at most about `interval` seconds ago."""
         value = self._fresh()
         if value is not None:
@@ -140,16 +119,7 @@ def bearer_token(authorization: str | None, query_token: str | None) -> str | No
 def _refusal(
     runtime: Runtime, token: str | None, access: Access, vehicle_id: str | None = None
 ) -> str | None:
-    s = runtime.settings
-    with runtime.stores.read() as store:
-        error = refusal(
-            token,
-            access,
-            admin_token=s.admin_token.get_secret_value(),
-            lookup=store,
-            vehicle_id=vehicle_id,
-            open_reads=s.open_reads,
-        )
+    error = runtime.refusal(token, access, vehicle_id)
     return None if error is None else error.message
 
 
@@ -208,7 +178,7 @@ def dashboard_message(
     for attempt in range(attempts):
         current = dispatcher.refresh(assign=False)
         with runtime.stores.read() as store:
-            state = _view(store.state())
+            state = store.state()
             plan = dispatcher.plan(store, current)
             nodes = dispatcher.node_posteriors(store)
             links = dispatcher.link_posteriors(store)
