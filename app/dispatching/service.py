@@ -55,7 +55,7 @@ from app.engine import (
 from app.errors import Invalid, NotFound
 from app.observations.forgetting import Forgetting, forgetting_of
 from app.settings import Settings
-from app.store import Context, OrderRow, PlanRow, Stats, Store, TrueCounts
+from app.store import Context, OrderRow, PlanRow, StateRow, Stats, Store, TrueCounts
 from app.vocabulary import ORDER_OF_ASSIGNMENT, OrderKind
 
 __all__ = [
@@ -305,7 +305,7 @@ class Dispatcher:
     def current_horizon(self, store: Store) -> int:
         return math.floor(store.state().clock / self.horizon_s)
 
-    def _ensure_plan(self) -> tuple[PlanRow, int, Network, int]:
+    def _ensure_plan(self) -> Current:
         """The current horizon's plan, computing it if nobody has."""
         while True:
             with self.stores.read() as store:
@@ -317,7 +317,7 @@ class Dispatcher:
                     and plan.status == "done"
                     and not replan_due(plan.n_vehicles, store.placed_count())
                 ):
-                    return plan, network_id, net, horizon
+                    return Current(plan, network_id, net, horizon)
             if plan is not None and plan.status == "done":
                 # Vehicles appeared after the plan was made (e.g. the first ones to report):
                 # plan the horizon again for the larger fleet.  Vehicles coming back from
@@ -504,28 +504,23 @@ class Dispatcher:
         nobody has, and with `assign` the fleet's changes since the last assignment are
         applied.  Read the result afterwards, in a transaction begun after this returns.
         """
-        plan, network_id, net, horizon = self._ensure_plan()
+        current = self._ensure_plan()
         if not assign:
-            return Current(plan, network_id, net, horizon)
+            return current
+        net, horizon = current.net, current.horizon
         with self.stores.read() as store:
-            state = store.state()
-            stale = state.assigned_revision != state.fleet_revision or (
-                state.assigned_horizon != horizon
-            )
+            stale = _stale(store.state(), horizon)
         if stale:
             with self.stores.write() as store:
                 # Locked: a concurrent assigner (another request or worker) waits, then sees
                 # the assignment done.
-                state = store.state(for_update=True)
-                if state.assigned_revision != state.fleet_revision or (
-                    state.assigned_horizon != horizon
-                ):
+                if _stale(store.state(for_update=True), horizon):
                     _, beliefs = current_beliefs(
-                        self.ctx.settings, self.planner, store, network_id, net
+                        self.ctx.settings, self.planner, store, current.network_id, net
                     )
-                    vehicles = np.array(plan.vehicles, dtype=np.int64)
+                    vehicles = np.array(current.plan.vehicles, dtype=np.int64)
                     self._assign(store, net, beliefs, vehicles, horizon)
-        return Current(plan, network_id, net, horizon)
+        return current
 
     def assignment(self, store: Store, current: Current, vehicle_id: str) -> AssignmentPublic:
         """The vehicle's order as stored (current once :meth:`refresh` returned `current`)."""
@@ -659,6 +654,11 @@ class Dispatcher:
             evidence_age_s=_time_or_none(store.state().clock - evidence_times(net, stats)[n]),
             half_life_s=self.ctx.settings.half_life_s,
         )
+
+
+def _stale(state: StateRow, horizon: int) -> bool:
+    """Whether the stored assignments predate the fleet's last change or `horizon`."""
+    return state.assigned_revision != state.fleet_revision or state.assigned_horizon != horizon
 
 
 def _time_or_none(value: float) -> float | None:
