@@ -26,7 +26,7 @@ from typing import Annotated, TypeVar
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from app.auth import Access, refusal
+from app.auth import Access
 from app.dispatching.service import Current, Dispatcher
 from app.runtime import Runtime
 from app.store import Store
@@ -123,8 +123,9 @@ def _check(runtime: Runtime, token: str | None, access: Access, vehicle_id: str 
         raise error
 
 
-async def require_admin(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
-    """An admin token, checked on the event loop (no I/O), before any turn or transaction."""
+def require_admin(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
+    """The admin token, checked before any turn or transaction (a wrong one is looked up, in
+    a read of its own, to tell a vehicle's token, 403, from an unknown one, 401)."""
     _check(runtime, _token(credentials), "admin", None)
 
 
@@ -141,7 +142,7 @@ VehicleIdDep = Annotated[str, Depends(require_vehicle)]
 
 
 def require_reader(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
-    """Reads are open unless ``open_reads`` is off; then any admin or vehicle token will do."""
+    """Any known token (admin, viewer or vehicle), or none when ``open_reads`` is on."""
     _check(runtime, _token(credentials), "read", None)
 
 
@@ -195,12 +196,9 @@ async def as_vehicle(
         What `work` returned, once committed.
     """
     token = _token(credentials)
-    admin_token = runtime.settings.admin_token.get_secret_value()
 
     def job(store: Store) -> T:
-        error = refusal(
-            token, "vehicle", admin_token=admin_token, lookup=store, vehicle_id=vehicle_id
-        )
+        error = runtime.refusal(token, "vehicle", vehicle_id, lookup=store)
         if error is not None:
             raise error
         return work(store, vehicle_id)

@@ -28,6 +28,7 @@ __all__ = [
     "Unavailable",
     "install_error_handlers",
     "responses",
+    "status_of",
 ]
 
 

@@ -6,6 +6,7 @@ import gc
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI
 from fastapi.responses import PlainTextResponse, RedirectResponse
@@ -21,6 +22,7 @@ from app.network.service import load_network
 from app.observability import BodyLimitMiddleware, MetricsMiddleware
 from app.observations.endpoints import router as observations_router
 from app.observations.rebuild import resum_forgetting
+from app.openapi_access import open_the_reads
 from app.runtime import Runtime
 from app.scenarios import paper_campus_network_data
 from app.settings import Settings
@@ -95,6 +97,16 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
         lifespan=lifespan,
     )
     app.state.runtime = runtime
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            spec = FastAPI.openapi(app)  # builds and keeps app.openapi_schema
+            if settings.open_reads:
+                open_the_reads(spec, app.routes)
+            return spec
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
     install_error_handlers(app)
     app.include_router(observations_router)  # first: routes match in order; the hot path
     app.include_router(network_router)
@@ -118,6 +130,7 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
     def root() -> RedirectResponse:
         return RedirectResponse("/dashboard")
 
-    app.add_middleware(MetricsMiddleware, metrics=metrics)
+    # The last added runs first: the metrics see every answer, the body limit's too.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(MetricsMiddleware, metrics=metrics)
     return app

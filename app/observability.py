@@ -9,6 +9,7 @@ import time
 from typing import Any
 
 from prometheus_client import CollectorRegistry, Counter, Histogram
+from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 __all__ = [
@@ -136,53 +137,37 @@ class MetricsMiddleware:
 
 
 class BodyLimitMiddleware:
-    """Rejects request bodies above a size with 413, before they are parsed."""
+    """Refuses request bodies above a size with 413, chunked or not, before they are parsed.
+
+    Reading a body that its ``Content-Length`` says is too large (before any of it is
+    received), or reading past the limit of one that has none, raises a 413
+    :class:`~starlette.exceptions.HTTPException`: the service's error handler answers it as any
+    other error, under its route, so :class:`MetricsMiddleware` counts it there.  Every
+    operation that takes a body reads it before anything else runs (see :mod:`app.routing`);
+    a body that nobody reads (a GET's) is never received.
+    """
 
     def __init__(self, app: ASGIApp, max_bytes: int) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.detail = f"request body over {max_bytes} bytes"
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        for key, value in scope.get("headers", []):
-            if key == b"content-length" and value.isdigit() and int(value) > self.max_bytes:
-                await _too_large(send, self.max_bytes)
-                return
-        seen = 0
+        declared = next((v for k, v in scope.get("headers", ()) if k == b"content-length"), b"")
+        seen = int(declared) if declared.isdigit() else 0
 
         async def limited() -> Message:
             nonlocal seen
+            if seen > self.max_bytes:
+                raise HTTPException(status_code=413, detail=self.detail)
             message = await receive()
-            if message["type"] == "http.request":
+            if message["type"] == "http.request" and not declared:
                 seen += len(message.get("body", b""))
                 if seen > self.max_bytes:
-                    raise _BodyTooLarge
+                    raise HTTPException(status_code=413, detail=self.detail)
             return message
 
-        try:
-            await self.app(scope, limited, send)
-        except _BodyTooLarge:
-            await _too_large(send, self.max_bytes)
-
-
-class _BodyTooLarge(Exception):
-    pass
-
-
-async def _too_large(send: Send, limit: int) -> None:
-    body = json.dumps(
-        {"error": "too_large", "message": f"request body over {limit} bytes", "field": "body"}
-    ).encode()
-    await send(
-        {
-            "type": "http.response.start",
-            "status": 413,
-            "headers": [
-                (b"content-type", b"application/json"),
-                (b"content-length", str(len(body)).encode()),
-            ],
-        }
-    )
-    await send({"type": "http.response.body", "body": body})
+        await self.app(scope, limited, send)

@@ -8,6 +8,9 @@ error handlers, its middleware) but binds the few kinds of parameter such an ope
 itself, and validates a valid body straight from its bytes with pydantic-core.  Anything it
 refuses is refused exactly as FastAPI refuses it: invalid bodies get the same validation
 errors, by decoding and validating them FastAPI's way once the fast parse has failed.
+
+:class:`JsonRoute` is the ordinary route for the service's other operations with a body: both
+refuse JSON that :func:`json.loads` takes but a strict reader would not (:func:`refuse_loose_json`).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from starlette.exceptions import HTTPException
 from starlette.requests import ClientDisconnect, Request
 from starlette.responses import Response
 
-__all__ = ["DirectRoute"]
+__all__ = ["DirectRoute", "JsonRoute", "refuse_loose_json"]
 
 Binder = Callable[[Request], Awaitable[Any]]
 _UNPARSABLE = "There was an error parsing the body"  # FastAPI's 400 detail
@@ -42,8 +45,9 @@ class DirectRoute(APIRoute):
     its parameters one of:
 
     * a path parameter (annotated ``str``, named as in the path);
-    * the JSON body, annotated with a pydantic model: validated from the raw bytes when it is
-      valid; otherwise the request fails with FastAPI's own errors (422, or 400 for a body
+    * the JSON body, annotated with a pydantic model: refused as :class:`JsonRoute` refuses
+      loose JSON (a key twice, ``NaN``), then validated from the raw bytes when it is valid;
+      otherwise the request fails with FastAPI's own errors (422, or 400 for a body
       that is not UTF-8), for a missing or non-JSON content type too;
     * :class:`starlette.requests.Request`;
     * ``Annotated[..., Depends(bearer)]`` with an :class:`fastapi.security.HTTPBearer`
@@ -112,12 +116,10 @@ def _bearer_scheme(hint: Any) -> HTTPBearer | None:
 
 def _json_body(model: type[BaseModel]) -> Binder:
     async def bind(request: Request) -> BaseModel:
-        try:
-            body = await request.body()
-        except ClientDisconnect as error:  # as FastAPI answers it (to nobody)
-            raise HTTPException(status_code=400, detail=_UNPARSABLE) from error
+        body = await _body(request)
         content_type = request.headers.get("content-type")
         if body and _is_json(content_type):
+            refuse_loose_json(body)
             try:
                 return model.model_validate_json(body)
             except ValidationError:
@@ -125,6 +127,13 @@ def _json_body(model: type[BaseModel]) -> Binder:
         return _as_fastapi_would(model, body, content_type)
 
     return bind
+
+
+async def _body(request: Request) -> bytes:
+    try:
+        return await request.body()
+    except ClientDisconnect as error:  # as FastAPI answers it (to nobody)
+        raise HTTPException(status_code=400, detail=_UNPARSABLE) from error
 
 
 def _is_json(content_type: str | None) -> bool:
@@ -169,3 +178,123 @@ def _as_fastapi_would(model: type[BaseModel], body: bytes, content_type: str | N
             {**e, "loc": ("body", *e.get("loc", ()))} for e in error.errors(include_url=False)
         ]
         raise RequestValidationError(errors, body=value) from error
+
+
+class JsonRoute(APIRoute):
+    """An :class:`fastapi.routing.APIRoute` whose JSON body must be strict JSON.
+
+    Before FastAPI decodes a JSON body, :func:`refuse_loose_json` refuses what
+    :func:`json.loads` would let through: a key twice in one object (the last would win) and
+    ``NaN`` or ``Infinity``.  Every operation of the service that takes a body is one of these
+    or a :class:`DirectRoute` (which makes the same check).
+    """
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+        if self.body_field is None:
+            return handler
+
+        async def strict(request: Request) -> Response:
+            if _is_json(request.headers.get("content-type")):
+                body = await _body(request)  # Starlette keeps it for FastAPI's own read
+                if body:
+                    refuse_loose_json(body)
+            return await handler(request)
+
+        return strict
+
+
+class _Pairs(list[tuple[str, Any]]):
+    """An object's members in document order (duplicates kept)."""
+
+
+class _NonFinite(str):
+    """``NaN``, ``Infinity`` or ``-Infinity`` where a number should be."""
+
+
+def _checked_object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    members = dict(pairs)
+    if len(members) != len(pairs):
+        raise _Loose
+    return members
+
+
+def _non_finite(constant: str) -> Any:
+    raise _Loose
+
+
+class _Loose(Exception):
+    pass
+
+
+_STRICT_DECODER = json.JSONDecoder(object_pairs_hook=_checked_object, parse_constant=_non_finite)
+_LOCATING_DECODER = json.JSONDecoder(object_pairs_hook=_Pairs, parse_constant=_NonFinite)
+
+
+def refuse_loose_json(body: bytes) -> None:
+    """Refuse a JSON body that holds a key twice in one object, ``NaN`` or an infinity.
+
+    :func:`json.loads` takes all three (the last of two keys wins), so a proxy or a log that
+    reads the first key would see another request than the service.  A body that is not JSON
+    at all is let through, for the caller's parser to refuse as it does.
+
+    Raises
+    ------
+    fastapi.exceptions.RequestValidationError
+        Its location names the first offending member in document order, e.g.
+        ``("body", "link_counts", 0, "pedestrians")``.
+
+    Examples
+    --------
+    >>> refuse_loose_json(b'{"seq": 1, "event_time": 2.5}')
+    >>> try:
+    ...     refuse_loose_json(b'{"seq": 5, "seq": 1}')
+    ... except RequestValidationError as error:
+    ...     print(error.errors()[0]["loc"], error.errors()[0]["type"])
+    ('body', 'seq') duplicate_key
+    """
+    try:
+        _STRICT_DECODER.decode(_text(body))
+        return
+    except _Loose:
+        pass
+    except Exception:  # not JSON (or not text): the caller's parser says why
+        return
+    try:
+        tree = _LOCATING_DECODER.decode(_text(body))
+    except Exception:  # loose early, malformed later: malformed it is
+        return
+    found = _first_loose(tree, ())
+    assert found is not None, "the two decoders disagree"
+    loc, kind, msg = found
+    error = {"type": kind, "loc": ("body", *loc), "msg": msg, "input": None}
+    raise RequestValidationError([error], body=None)
+
+
+def _text(body: bytes) -> str:
+    # As json.loads decodes bytes (UTF-8, or UTF-16/32 by their first bytes).
+    return body.decode(json.detect_encoding(body), "surrogatepass")
+
+
+_Found = tuple[tuple[str | int, ...], str, str]
+
+
+def _first_loose(value: Any, path: tuple[str | int, ...]) -> _Found | None:
+    """The location, error type and message of the first loose member, in document order."""
+    if isinstance(value, _NonFinite):
+        return path, "finite_number", f"{value} is not a JSON number; send a finite number"
+    if isinstance(value, _Pairs):
+        seen: set[str] = set()
+        for key, member in value:
+            if key in seen:
+                return (*path, key), "duplicate_key", "appears twice in one object; send it once"
+            seen.add(key)
+            found = _first_loose(member, (*path, key))
+            if found is not None:
+                return found
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            found = _first_loose(item, (*path, i))
+            if found is not None:
+                return found
+    return None

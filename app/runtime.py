@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 
-from app.auth import Access, refusal
+from app.auth import Access, TokenLookup, refusal
 from app.db import POOL_TIMEOUT_S
 from app.errors import DomainError
 from app.group_commit import GroupCommit
@@ -46,17 +47,29 @@ class Runtime:
         )
 
     def refusal(
-        self, token: str | None, access: Access, vehicle_id: str | None = None
+        self,
+        token: str | None,
+        access: Access,
+        vehicle_id: str | None = None,
+        *,
+        lookup: TokenLookup | None = None,
     ) -> DomainError | None:
-        """:func:`app.auth.refusal` under this process's settings, reading (only if the
-        decision needs to) in a read transaction of its own."""
+        """:func:`app.auth.refusal` under this process's settings.
+
+        Vehicles' tokens are read from `lookup` (the caller's store) or, without one, (only if
+        the decision needs to) in a read transaction of its own.
+        """
         s = self.settings
-        with self.stores.read() as store:  # connects on its first read, if any
+        viewer = None if s.viewer_token is None else s.viewer_token.get_secret_value()
+        with contextlib.ExitStack() as stack:
+            if lookup is None:  # the store connects on its first read, if any
+                lookup = stack.enter_context(self.stores.read())
             return refusal(
                 token,
                 access,
                 admin_token=s.admin_token.get_secret_value(),
-                lookup=store,
+                viewer_token=viewer,
+                lookup=lookup,
                 vehicle_id=vehicle_id,
                 open_reads=s.open_reads,
             )

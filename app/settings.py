@@ -5,7 +5,7 @@ from __future__ import annotations
 import secrets
 from typing import Literal
 
-from pydantic import Field, SecretStr, field_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["DEFAULT_PLANNER", "PlannerName", "Settings"]
@@ -32,7 +32,15 @@ class Settings(BaseSettings):
 
     database_url: str = "sqlite:///./hailfleet.db"
     admin_token: SecretStr = Field(default_factory=lambda: SecretStr(secrets.token_urlsafe(24)))
-    open_reads: bool = True
+    viewer_token: SecretStr | None = Field(
+        None,
+        description="a read-only token (dashboards): every read, no write; unset: none",
+    )
+    open_reads: bool = Field(
+        False,
+        description="reads need no token (every vehicle's position, the plan and the "
+        "posteriors are then open to anyone who can reach the service)",
+    )
     planner: PlannerName = Field(
         DEFAULT_PLANNER,
         description="how many shuttles wait where: the paper's chance_constrained, "
@@ -68,6 +76,13 @@ class Settings(BaseSettings):
         description="most observation batches committed in one transaction on SQLite (1: off)",
     )
     future_tolerance_s: float = Field(3600.0, gt=0.0)
+    clock_start_s: float = Field(
+        0.0,
+        ge=0.0,
+        description="where the event-time clock starts (it never goes back): set it to about "
+        "now when the shuttles send Unix time, and raise it after a long outage; a batch more "
+        "than future_tolerance_s ahead of the clock is refused, the first one included",
+    )
     route_links: int = Field(5, ge=1)
     prior_link_alpha: float | None = Field(
         None,
@@ -89,6 +104,13 @@ class Settings(BaseSettings):
         if isinstance(value, str) and value.strip().lower() in ("", "off", "none"):
             return None
         return value
+
+    @model_validator(mode="after")
+    def _distinct_tokens(self) -> Settings:
+        viewer = self.viewer_token
+        if viewer is not None and viewer.get_secret_value() == self.admin_token.get_secret_value():
+            raise ValueError("viewer_token must differ from admin_token")
+        return self
 
     @field_validator("database_url")
     @classmethod

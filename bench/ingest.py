@@ -544,7 +544,7 @@ async def bench(
     base_url: str, admin: str, url: str, args: argparse.Namespace
 ) -> dict[str, dict[str, float]]:
     async with httpx.AsyncClient(base_url=base_url, timeout=TIMEOUT, trust_env=False) as http:
-        net = (await http.get("/v1/network")).json()
+        net = (await http.get("/v1/network", headers={"Authorization": admin})).json()
     links = [x["id"] for x in net["links"]]
     nodes = [x["id"] for x in net["nodes"]]
     fleet = await _register(base_url, admin, max(args.clients, PAPER_VEHICLES), "bench")
@@ -571,7 +571,7 @@ async def bench(
                 }
                 r = await http.post(f"/v1/vehicles/{v.id}/observations", json=body, headers=v.auth)
                 r.raise_for_status()
-            plan = (await http.get("/v1/plan")).json()
+            plan = (await http.get("/v1/plan", headers={"Authorization": admin})).json()
             assert plan["horizon"] == h, plan
             compute.append(plan["compute_ms"])
         metrics = (await http.get("/metrics")).text

@@ -75,11 +75,16 @@ def demo(
     work.mkdir(parents=True)
     opts = DispatchOptions() if options is None else options
     token = secrets.token_urlsafe(18)
+    viewer = secrets.token_urlsafe(18)
     url = f"http://127.0.0.1:{port}"
+    # In the fragment: browsers send no fragment to the server; the page moves it out of the
+    # address bar (and so out of the history) before it reads anything.
+    dashboard = f"{url}/dashboard#token={viewer}"
     env = {
         **os.environ,
         "HAILFLEET_DATABASE_URL": f"sqlite:///{(work / 'demo.db').resolve()}",
         "HAILFLEET_ADMIN_TOKEN": token,
+        "HAILFLEET_VIEWER_TOKEN": viewer,
         "HAILFLEET_PLANNER": planner,
         **opts.environment(),
     }
@@ -95,7 +100,7 @@ def demo(
         proc = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
             _wait_healthy(url, proc, 60.0)
-            print(f"Dashboard: {url}/dashboard", flush=True)
+            print(f"Dashboard: {dashboard}", flush=True)
             print(f"(admin token {token}; service log {work / 'service.log'})", flush=True)
             print(f"Playing one simulated hour of {scenario} at {speed:g}x real time ...")
             result = run_episode(
@@ -112,7 +117,7 @@ def demo(
                 f"({result.served_fraction:.0%}), max horizon cost {result.max_cost:g}."
             )
             if stay:
-                print(f"The service stays up for the dashboard at {url}/dashboard; Ctrl-C ends.")
+                print(f"The service stays up for the dashboard at {dashboard}; Ctrl-C ends.")
                 while proc.poll() is None:
                     time.sleep(1.0)
         except KeyboardInterrupt:

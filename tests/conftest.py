@@ -12,6 +12,7 @@ import os
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
@@ -23,6 +24,8 @@ from app.main import create_app
 from app.settings import Settings
 
 ADMIN = "test-admin-token"
+VIEWER = "test-viewer-token"
+VIEW = {"Authorization": f"Bearer {VIEWER}"}
 PG_ENV = "HAILFLEET_TEST_POSTGRES_URL"
 _TEMPLATE = f"hailfleet_template_{os.getpid()}"
 
@@ -90,6 +93,7 @@ def make_settings(url: str, **overrides: object) -> Settings:
     own."""
     overrides.setdefault("prior_link_alpha", 1.0)
     overrides.setdefault("planner", "chance_constrained")
+    overrides.setdefault("viewer_token", VIEWER)
     return Settings(database_url=url, admin_token=ADMIN, **overrides)  # type: ignore[arg-type]
 
 
@@ -98,10 +102,22 @@ def settings(database_url: str) -> Settings:
     return make_settings(database_url)
 
 
+class ViewerClient(TestClient):
+    """A test client whose GETs without an ``Authorization`` header read as the viewer (as a
+    dashboard does: reads need a token by default); every other request goes as given."""
+
+    def get(self, url: Any, **kwargs: Any) -> Any:
+        headers = dict(kwargs.pop("headers", None) or {})
+        if not any(key.lower() == "authorization" for key in headers):
+            headers.update(VIEW)
+        return super().get(url, headers=headers, **kwargs)
+
+
 @pytest.fixture
 def client(settings: Settings) -> Iterator[TestClient]:
-    """The app on a fresh database (migrations already applied), default network loaded."""
-    with TestClient(create_app(settings, migrate_on_start=False)) as c:
+    """The app on a fresh database (migrations already applied), default network loaded; its
+    GETs read as the viewer unless they say who they are (:class:`ViewerClient`)."""
+    with ViewerClient(create_app(settings, migrate_on_start=False)) as c:
         yield c
 
 

@@ -34,7 +34,14 @@ from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, Phase, given, settings
 from schemathesis import Case, GenerationMode
 from schemathesis.checks import not_a_server_error
+from schemathesis.config._checks import NEGATIVE_DATA_REJECTION_EXPECTED_STATUSES
+from schemathesis.core.parameters import ParameterLocation
 from schemathesis.python import asgi
+from schemathesis.specs.openapi.checks import (
+    ignored_auth,
+    negative_data_rejection,
+    response_schema_conformance,
+)
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
@@ -58,6 +65,9 @@ from tests.conftest import ADMIN, make_settings, register
 EXAMPLES = 40
 EXAMPLES_AFTER_REPLACE = 15
 OBSERVATIONS = "POST /v1/vehicles/{vehicle_id}/observations"
+CHECKS = [not_a_server_error, response_schema_conformance, negative_data_rejection, ignored_auth]
+# A rejection of invalid input: schemathesis' defaults, and 413 for a body over a size limit.
+REJECTIONS = [*NEGATIVE_DATA_REJECTION_EXPECTED_STATUSES, "413"]
 
 _SETTINGS = settings(
     deadline=None,
@@ -119,7 +129,7 @@ class _Campaign:
         self.refresh_ids()
 
     def refresh_ids(self) -> None:
-        net = self.client.get("/v1/network").json()
+        net = self.client.get("/v1/network", headers={"Authorization": f"Bearer {ADMIN}"}).json()
         self.nodes = [n["id"] for n in net["nodes"]]
         self.links = [link["id"] for link in net["links"]]
 
@@ -167,6 +177,10 @@ class _Campaign:
     # -- sending ----------------------------------------------------------------------
 
     def headers(self, case: Case) -> dict[str, str]:
+        if case.meta is not None and case.meta.is_negative_at(ParameterLocation.HEADER):
+            # The case negates its headers (the Authorization header missing or wrong): sent
+            # as generated, or the credentials would undo what it tests.
+            return {}
         if "{vehicle_id}" in case.operation.path:
             return self.vehicle_auth
         return {"Authorization": f"Bearer {ADMIN}"}
@@ -177,7 +191,7 @@ class _Campaign:
         before = self._snapshot() if write else None
         try:
             response = case.call_and_validate(
-                session=self.session, headers=self.headers(case), checks=[not_a_server_error]
+                session=self.session, headers=self.headers(case), checks=CHECKS
             )
         except Exception as exc:  # a failed check or an exception raised through the app
             self.statuses[(label, 500)] += 1
@@ -256,7 +270,9 @@ def test_no_generated_request_gets_a_server_error(sqlite_url: str) -> None:
         assert r.status_code == 200, r.text
 
         config = schemathesis.Config()
-        config.projects.get_default().generation.with_security_parameters = False
+        project = config.projects.get_default()
+        project.generation.with_security_parameters = False
+        project.checks.negative_data_rejection.expected_statuses = REJECTIONS
         schema = schemathesis.openapi.from_dict(client.get("/openapi.json").json(), config=config)
         schema.app = app
         schema.location = "/openapi.json"
@@ -376,16 +392,30 @@ def test_non_finite_numbers_are_refused_naming_the_field(
     assert _db(client) == before
 
 
+def _requests_counted(client: TestClient, method: str, route: str, status: int) -> float:
+    for line in client.get("/metrics").text.splitlines():
+        if line.startswith(
+            f'hailfleet_requests_total{{method="{method}",route="{route}",status="{status}"}}'
+        ):
+            return float(line.rsplit(" ", 1)[1])
+    return 0.0
+
+
+@pytest.mark.parametrize("chunked", [False, True], ids=["content-length", "chunked"])
 @pytest.mark.parametrize("label", _BODY_OPERATIONS)
-def test_a_body_over_the_limit_is_413(sqlite_url: str, label: str) -> None:
+def test_a_body_over_the_limit_is_413_and_counted_as_413(
+    sqlite_url: str, label: str, chunked: bool
+) -> None:
     app = create_app(make_settings(sqlite_url, max_body_bytes=1024), migrate_on_start=False)
     with TestClient(app) as client:
         method, path, auth = _target(client, label)
         before = _db(client)
         big = b'{"name": "' + b"x" * 2000 + b'"}'
+        content: Any = iter([big[:600], big[600:]]) if chunked else big
         r = client.request(
-            method, path, content=big, headers={**auth, "content-type": "application/json"}
+            method, path, content=content, headers={**auth, "content-type": "application/json"}
         )
+        assert ("transfer-encoding" in r.request.headers) == chunked
         assert r.status_code == 413
         assert r.json() == {
             "error": "too_large",
@@ -393,6 +423,9 @@ def test_a_body_over_the_limit_is_413(sqlite_url: str, label: str) -> None:
             "field": "body",
         }
         assert _db(client) == before
+        route = label.split(" ")[1]
+        assert _requests_counted(client, method, route, 413) == 1
+        assert _requests_counted(client, method, route, 500) == 0
 
 
 def test_unknown_paths_and_methods_answer_in_the_error_shape(client: TestClient) -> None:

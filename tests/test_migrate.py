@@ -20,7 +20,7 @@ from app.models import Base, ServiceState
 from tests.conftest import PG_ENV, _admin_exec
 
 TABLES = set(Base.metadata.tables)
-HEAD = "0004"
+HEAD = "0005"
 
 
 @pytest.fixture(params=["sqlite", "postgres"])
@@ -76,8 +76,12 @@ def test_upgrade_downgrade_upgrade(empty_url: str) -> None:
     assert _version(empty_url) == HEAD
     engine = create_engine(empty_url)
     with engine.connect() as conn:
-        # The first migration seeds the one service-state row.
+        # The first migration seeds the one service-state row; no vehicle has reported.
         assert conn.execute(select(ServiceState.id, ServiceState.clock)).all() == [(1, 0.0)]
+        quorum = select(
+            ServiceState.clock_lead_vehicle, ServiceState.clock_lead, ServiceState.clock_second
+        )
+        assert conn.execute(quorum).all() == [(None, 0.0, None)]
     engine.dispose()
 
     migrate.downgrade(empty_url)
@@ -163,6 +167,35 @@ def test_the_third_migration_gives_existing_nodes_a_zero_watermark_and_goes_back
         kept = conn.execute(text("SELECT sum(non_customers) FROM node_stats")).scalar_one()
     engine.dispose()
     assert "observed_until_us" not in columns and kept == 9
+    migrate.upgrade(empty_url)
+    assert _version(empty_url) == HEAD
+    assert _schema_differences(empty_url) == []
+
+
+def test_the_fifth_migration_starts_the_clock_s_quorum_at_the_clock_and_goes_back(
+    empty_url: str,
+) -> None:
+    migrate.upgrade(empty_url, "0004")
+    engine = create_engine(empty_url)
+    with engine.begin() as conn:
+        conn.execute(text("UPDATE service_state SET clock = 1234.5, started = true"))
+    migrate.upgrade(empty_url)
+    assert _version(empty_url) == HEAD
+    query = select(
+        ServiceState.clock,
+        ServiceState.clock_lead_vehicle,
+        ServiceState.clock_lead,
+        ServiceState.clock_second,
+    )
+    with engine.connect() as conn:
+        assert [tuple(r) for r in conn.execute(query)] == [(1234.5, None, 1234.5, None)]
+    migrate.downgrade(empty_url, "0004")
+    assert _version(empty_url) == "0004"
+    with engine.connect() as conn:
+        columns = {c["name"] for c in inspect(conn).get_columns("service_state")}
+        kept = conn.execute(text("SELECT clock FROM service_state")).scalar_one()
+    engine.dispose()
+    assert not columns & {"clock_lead_vehicle", "clock_lead", "clock_second"} and kept == 1234.5
     migrate.upgrade(empty_url)
     assert _version(empty_url) == HEAD
     assert _schema_differences(empty_url) == []

@@ -21,16 +21,17 @@ COMMITTED = Path(__file__).resolve().parents[1] / "openapi" / "openapi.json"
 STALE = "openapi/openapi.json is stale: run `hailfleet openapi` and commit the result"
 
 # The error statuses each operation may answer with, as its router's `responses=` declares:
-# 401 wrong or missing token (reads too, when `open_reads` is off), 403 another vehicle's
-# token, 404 unknown vehicle or node, 409 a reused `seq`, 413 a body over the limit, 422 any
-# invalid input, 503 no turn at the database writer (or no pooled connection) in time.
+# 401 no token or an unknown one (reads too, unless `open_reads` is on), 403 a known token
+# without the right (another vehicle's, a vehicle's or the viewer's on admin operations), 404
+# unknown vehicle or node, 409 a reused `seq`, 413 a body over the limit, 422 any invalid
+# input, 503 no turn at the database writer (or no pooled connection) in time.
 ERRORS: dict[str, set[int]] = {
     "GET /healthz": set(),
     "GET /metrics": set(),
     "GET /v1/network": {401, 422},
-    "PUT /v1/network": {401, 413, 422, 503},
+    "PUT /v1/network": {401, 403, 413, 422, 503},
     "GET /v1/vehicles": {401, 422},
-    "POST /v1/vehicles": {401, 413, 422, 503},
+    "POST /v1/vehicles": {401, 403, 413, 422, 503},
     "POST /v1/vehicles/{vehicle_id}/observations": {401, 403, 404, 409, 413, 422, 503},
     "GET /v1/vehicles/{vehicle_id}/assignment": {401, 403, 404, 422, 503},
     "GET /v1/plan": {401, 422, 503},
@@ -121,3 +122,39 @@ def test_success_responses_name_their_models(label: str, success: str) -> None:
     op = _operations(_spec())[label]
     schema = op["responses"][success]["content"]["application/json"]["schema"]
     assert schema["$ref"].startswith("#/components/schemas/")
+
+
+# Written out: the operations `open_reads` opens (a vehicle's own assignment stays closed).
+_READS = {
+    "GET /v1/network",
+    "GET /v1/vehicles",
+    "GET /v1/plan",
+    "GET /v1/posteriors/links",
+    "GET /v1/posteriors/nodes",
+    "GET /v1/nodes/{node_id}/forecast",
+    "GET /v1/counters",
+    "GET /v1/dashboard/fleet",
+    "GET /v1/dashboard/hails",
+}
+
+
+def _secured(spec: dict[str, Any]) -> set[str]:
+    return {label for label, op in _operations(spec).items() if op.get("security")}
+
+
+def test_the_security_requirements_are_what_the_service_enforces(sqlite_url: str) -> None:
+    """Closed reads (the default): every /v1 operation declares bearer auth.  Open reads: the
+    reads declare none (and no 401), everything else as before."""
+    closed = _spec()
+    assert _secured(closed) == {label for label in _operations(closed) if " /v1/" in label}
+    settings = make_settings(sqlite_url, open_reads=True)
+    with TestClient(create_app(settings, migrate_on_start=False)) as client:
+        opened = client.get("/openapi.json").json()
+        for label in _READS:
+            method, path = label.split(" ")
+            path = path.replace("{node_id}", "n00")
+            r = client.request(method, path)  # no token at all
+            assert r.status_code < 400, (label, r.text)
+    assert _secured(opened) == _secured(closed) - _READS
+    for label in _READS:
+        assert "401" not in _operations(opened)[label]["responses"], label

@@ -1,4 +1,5 @@
-"""DirectRoute: the same operation as an ordinary FastAPI route, answer for answer."""
+"""DirectRoute: the same operation as an ordinary (strict JSON) route, answer for answer; and
+the strict JSON check itself."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from typing import Annotated, Any
 
 import pytest
 from fastapi import APIRouter, Depends, FastAPI, Request, Response
+from fastapi.exceptions import RequestValidationError
 from fastapi.routing import APIRoute
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.testclient import TestClient
@@ -15,7 +17,7 @@ from hypothesis import strategies as st
 
 from app.errors import install_error_handlers
 from app.observations.schemas import BatchCreate
-from app.routing import DirectRoute
+from app.routing import DirectRoute, JsonRoute, refuse_loose_json
 
 _bearer = HTTPBearer(auto_error=False)
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
@@ -38,7 +40,7 @@ def _client(route_class: type[APIRoute]) -> TestClient:
     return TestClient(app)
 
 
-PLAIN, DIRECT = _client(APIRoute), _client(DirectRoute)
+PLAIN, DIRECT = _client(JsonRoute), _client(DirectRoute)
 
 _item = st.fixed_dictionaries(
     {
@@ -57,7 +59,22 @@ _bodies = st.one_of(
     _valid.map(lambda d: json.dumps(d).encode()[:-1]),  # cut short
     st.binary(max_size=20),
     st.sampled_from(
-        [b"", b"null", b"[]", b'"x"', b"\xc9\x16", b'{"seq": NaN}', b"{}", b"[" * 5000]
+        [
+            b"",
+            b"null",
+            b"[]",
+            b'"x"',
+            b"\xc9\x16",
+            b'{"seq": NaN}',
+            b"{}",
+            b"[" * 5000,
+            b'{"seq": 1, "event_time": 2, "seq": 5}',
+            b'{"seq": 1, "event_time": 2, "status": {"node": "a", "node": "b"}}',
+            b'{"seq": "1", "event_time": 2}',
+            b'{"seq": true, "event_time": 2}',
+            b'{"seq": 1.0, "event_time": "2"}',
+            b'{"seq": 1, "event_time": -Infinity}',
+        ]
     ),
     st.recursive(
         st.none() | st.booleans() | st.integers() | st.text(max_size=5),
@@ -139,3 +156,85 @@ def test_an_endpoint_that_returns_no_response_is_an_error() -> None:
     app.router.routes.append(DirectRoute("/{vehicle_id}", plain, methods=["POST"]))
     with pytest.raises(TypeError, match="Response"):
         TestClient(app).post("/x")
+
+
+# -- strict JSON -------------------------------------------------------------------------
+
+
+def _loose_trees(depth: int = 3) -> st.SearchStrategy[object]:
+    """JSON values whose objects are member lists (keys may repeat) and whose leaves may be
+    NaN or an infinity (as their JSON tokens)."""
+    leaf = st.one_of(
+        st.integers(-5, 5),
+        st.text(max_size=3),
+        st.none(),
+        st.sampled_from(["__NaN__", "__Infinity__", "__-Infinity__"]),
+    )
+    keys = st.sampled_from(["a", "b", "c", "seq"])
+    return st.recursive(
+        leaf,
+        lambda inner: (
+            st.lists(inner, max_size=3)
+            | st.lists(st.tuples(keys, inner), max_size=3).map(lambda m: ("obj", m))
+        ),
+        max_leaves=8,
+    )
+
+
+def _dump(value: object) -> str:
+    if isinstance(value, tuple):
+        members = value[1]
+        return "{" + ", ".join(f"{json.dumps(k)}: {_dump(v)}" for k, v in members) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_dump(v) for v in value) + "]"
+    if isinstance(value, str) and value.startswith("__") and value.endswith("__"):
+        return value[2:-2]
+    return json.dumps(value)
+
+
+def _expected(value: object, path: tuple[object, ...]) -> tuple[tuple[object, ...], str] | None:
+    """The first offender in document order, read off the generated tree (not parsed)."""
+    if isinstance(value, str) and value.startswith("__") and value.endswith("__"):
+        return path, "finite_number"
+    if isinstance(value, tuple):
+        seen: set[str] = set()
+        for key, member in value[1]:
+            if key in seen:
+                return (*path, key), "duplicate_key"
+            seen.add(key)
+            found = _expected(member, (*path, key))
+            if found is not None:
+                return found
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            found = _expected(item, (*path, i))
+            if found is not None:
+                return found
+    return None
+
+
+@settings(max_examples=400, deadline=None)
+@given(tree=_loose_trees())
+def test_the_first_loose_member_is_named_and_strict_json_passes(tree: object) -> None:
+    text = _dump(tree).encode()
+    expected = _expected(tree, ())
+    if expected is None:
+        refuse_loose_json(text)
+        return
+    with pytest.raises(RequestValidationError) as caught:
+        refuse_loose_json(text)
+    (error,) = caught.value.errors()
+    assert (tuple(error["loc"]), error["type"]) == (("body", *expected[0]), expected[1])
+
+
+def test_strict_json_refuses_a_repeated_key_naming_it_on_both_routes() -> None:
+    body = b'{"seq": 501066, "event_time": 1, "seq": 1066}'
+    for client in (PLAIN, DIRECT):
+        status, out = _ask(client, body, "application/json", None)
+        assert status == 422
+        assert out["field"] == "seq" and "twice" in out["message"]
+
+
+def test_what_is_not_json_is_left_to_the_parser() -> None:
+    for body in (b"{bad", b"\xc9\x16", b"[" * 5000, b""):
+        refuse_loose_json(body)

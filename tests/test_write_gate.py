@@ -18,7 +18,7 @@ from app.deps import StoreDep, WriteGateDep, write_turn
 from app.errors import RETRY_AFTER_S, Unavailable
 from app.main import create_app
 from app.write_gate import WriteGate
-from tests.conftest import make_settings
+from tests.conftest import ViewerClient, make_settings
 
 # The same dependency again, but not shared through the request's dependency cache.
 UncachedTurn = Annotated[None, Depends(write_turn, scope="function", use_cache=False)]
@@ -85,7 +85,7 @@ def gated_app(sqlite_url: str) -> Iterator[tuple[FastAPI, TestClient]]:
     app = create_app(make_settings(sqlite_url), migrate_on_start=False)
     # A short timeout: a request that waited for itself would fail fast with a 503.
     app.state.runtime.write_gate = WriteGate(1, timeout=0.5)
-    with TestClient(app) as client:
+    with ViewerClient(app) as client:
         yield app, client
 
 

@@ -100,7 +100,9 @@ class NodePosteriorPublic(BaseModel):
         "links or a node observation; null: none yet",
     )
     evidence_age_s: float | None = Field(
-        None, description="the service clock less evidence_time; null: no evidence yet"
+        None,
+        description="the service clock less evidence_time, at least 0 (a vehicle's report "
+        "can be ahead of the clock); null: no evidence yet",
     )
 
 

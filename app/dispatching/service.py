@@ -631,7 +631,7 @@ class Dispatcher:
                 customers=float(stats.customers[i]),
                 non_customers=float(stats.non_customers[i]),
                 evidence_time=_time_or_none(seen[i]),
-                evidence_age_s=_time_or_none(clock - seen[i]),
+                evidence_age_s=_age(clock, seen[i]),
             )
             for i in range(net.n_nodes)
         ]
@@ -651,7 +651,7 @@ class Dispatcher:
             horizon_s=self.horizon_s,
             pmf=arrival_pmf(*args).tolist(),
             cdf=arrival_cdf(*args).tolist(),
-            evidence_age_s=_time_or_none(store.state().clock - evidence_times(net, stats)[n]),
+            evidence_age_s=_age(store.state().clock, evidence_times(net, stats)[n]),
             half_life_s=self.ctx.settings.half_life_s,
         )
 
@@ -663,3 +663,8 @@ def _stale(state: StateRow, horizon: int) -> bool:
 
 def _time_or_none(value: float) -> float | None:
     return None if math.isnan(value) else float(value)
+
+
+def _age(clock: float, time: float) -> float | None:
+    # Evidence from ahead of the clock (a vehicle ahead of the quorum) is as new as it gets.
+    return None if math.isnan(time) else max(0.0, float(clock - time))

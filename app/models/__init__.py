@@ -151,12 +151,22 @@ class Batch(Base):
 
 
 class ServiceState(Base):
-    """One row: the service's event-time clock and a revision counter for change streams."""
+    """One row: the service's event-time clock and a revision counter for change streams.
+
+    The clock is the second-largest of the vehicles' latest event times (a quorum of two,
+    :meth:`app.store.Store.advance`); the two largest are kept here, so that a batch moves it
+    without reading every vehicle: ``clock_lead`` is the largest, reported by
+    ``clock_lead_vehicle`` (None before any batch), and ``clock_second`` the largest among the
+    other vehicles (None until a second vehicle reported).
+    """
 
     __tablename__ = "service_state"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     clock: Mapped[float] = mapped_column(Float, default=0.0)
+    clock_lead_vehicle: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    clock_lead: Mapped[float] = mapped_column(Float, default=0.0, server_default="0")
+    clock_second: Mapped[float | None] = mapped_column(Float, nullable=True)
     started: Mapped[bool] = mapped_column(Boolean, default=False)
     revision: Mapped[int] = mapped_column(BigInteger, default=0)
     fleet_revision: Mapped[int] = mapped_column(BigInteger, default=0)

@@ -5,11 +5,12 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import AdminDep, ReaderDep, ReadStoreDep, RuntimeDep, StoreDep
-from app.errors import TooLarge, Unauthorized, Unavailable, responses
+from app.errors import Forbidden, TooLarge, Unauthorized, Unavailable, responses
 from app.network import service
 from app.network.schemas import NetworkCreate, NetworkPublic
+from app.routing import JsonRoute
 
-router = APIRouter(prefix="/v1/network", tags=["network"])
+router = APIRouter(prefix="/v1/network", tags=["network"], route_class=JsonRoute)
 
 
 @router.get("", response_model=NetworkPublic, responses=responses(Unauthorized))
@@ -21,7 +22,7 @@ def read_network(_reader: ReaderDep, store: ReadStoreDep) -> NetworkPublic:
 @router.put(
     "",
     response_model=NetworkPublic,
-    responses=responses(Unauthorized, TooLarge, Unavailable),
+    responses=responses(Unauthorized, Forbidden, TooLarge, Unavailable),
 )
 def load_network(
     body: NetworkCreate, _admin: AdminDep, store: StoreDep, runtime: RuntimeDep

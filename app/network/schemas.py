@@ -8,7 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = ["LinkIn", "NetworkCreate", "NetworkPublic", "NodeIn"]
 
-_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+_STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 # PostgreSQL text cannot hold NUL characters: the name is stored as given.
 _NO_NUL = r"^[^\x00]*$"
 

@@ -19,7 +19,7 @@ __all__ = [
     "read_logged",
 ]
 
-_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+_STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 _TIME = Field(ge=0.0, le=1e12, description="event time, seconds")
 
 
@@ -100,12 +100,13 @@ def read_logged(text: str) -> BatchCreate:
     body straight from its JSON and, only when that fails, as FastAPI would
     (:func:`json.loads` of the bytes, then Python validation; see :mod:`app.routing`), so the
     same two steps read it back: a body that starts with a byte order mark, say, is only
-    accepted by the second.
+    accepted by the second.  Both are lax, as the service was before it typed bodies strictly
+    (``"seq": 4.0`` was then accepted as 4), so that older logs replay as they were accepted.
     """
     try:
-        return BatchCreate.model_validate_json(text)
+        return BatchCreate.model_validate_json(text, strict=False)
     except ValidationError:
-        return BatchCreate.model_validate(json.loads(text.encode()))
+        return BatchCreate.model_validate(json.loads(text.encode()), strict=False)
 
 
 class BatchAck(BaseModel):

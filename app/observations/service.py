@@ -12,6 +12,7 @@ from app.errors import Conflict, Invalid, TooLarge
 from app.observations.delta import count_node_windows, resolve
 from app.observations.forgetting import forgetting_of
 from app.observations.schemas import BatchAck, BatchCreate, read_logged
+from app.settings import Settings
 from app.store import Context, OrderRow, Store, VehicleRow
 from app.store.delta import Delta
 
@@ -33,8 +34,11 @@ def ingest(
     on that path), then validated, then applied: any error undoes the whole transaction, log
     entry included, and the caller's transaction makes the writes one unit.  Node
     observations are counted against their nodes' watermarks, each pedestrian once however
-    many shuttles saw it (:mod:`app.observations.windows`).  The caller counts
-    the observations of a new batch in ``ctx.metrics`` once its transaction has committed.
+    many shuttles saw it (:mod:`app.observations.windows`).  A batch more than
+    ``future_tolerance_s`` ahead of the event-time clock is refused, the first one too; an
+    accepted one moves the clock by the quorum of :meth:`app.store.Store.advance`, which one
+    shuttle alone cannot drag (unless it is the whole fleet).  The caller counts the
+    observations of a new batch in ``ctx.metrics`` once its transaction has committed.
 
     Parameters
     ----------
@@ -77,19 +81,15 @@ def ingest(
         # Accepted before, or by a concurrent request that committed first.
         existing = store.batch(vehicle_id, batch.seq)
         assert existing is not None
-        return _again(store, existing, digest, batch)
+        return _again(store, existing, digest, batch, settings.clock_start_s)
     if n_items > settings.max_batch_items:
         raise TooLarge(
             f"a batch holds at most {settings.max_batch_items} observations, got {n_items}",
             field="link_counts",
         )
-    state = store.state()
-    if state.started and batch.event_time > state.clock + settings.future_tolerance_s:
-        raise Invalid(
-            f"event_time {batch.event_time} is more than {settings.future_tolerance_s} s ahead "
-            f"of the service clock {state.clock}",
-            field="event_time",
-        )
+    clock = max(store.state().clock, settings.clock_start_s)
+    if batch.event_time > clock + settings.future_tolerance_s:
+        raise Invalid(_too_far_ahead(batch.event_time, clock, settings), field="event_time")
     forgetting = forgetting_of(settings.half_life_s)
     delta = resolve(batch, net, settings.horizon_s, forgetting)
     if delta.node_windows:
@@ -98,19 +98,43 @@ def ingest(
         count_node_windows(delta, store.node_watermarks(network_id, nodes), forgetting)
     store.add_stats(network_id, delta)
     changed = _apply_state(store, vehicle_id, delta, net.link_destination)
-    clock = store.advance(batch.event_time, fleet_changed=changed)
+    clock = store.advance(
+        vehicle_id, batch.event_time, fleet_changed=changed, clock_start=settings.clock_start_s
+    )
     return BatchAck(seq=batch.seq, duplicate=False, observations=delta.observations, clock=clock)
 
 
+def _too_far_ahead(event_time: float, clock: float, settings: Settings) -> str:
+    """Why a batch `event_time` is refused, and what to do about it."""
+    ahead = (
+        f"event_time {event_time} is more than {settings.future_tolerance_s} s ahead of the "
+        f"service clock {clock}"
+    )
+    if clock <= settings.clock_start_s:
+        return (
+            f"{ahead}, which has not started (it starts at HAILFLEET_CLOCK_START_S): if the "
+            "shuttles' clocks do not count from there (Unix time, say), set "
+            "HAILFLEET_CLOCK_START_S to about their current time"
+        )
+    return (
+        f"{ahead} (the second-latest event time the vehicles reported, a lone shuttle's "
+        "latest): check this vehicle's clock; if the whole fleet is this far ahead (after an "
+        "outage), raise HAILFLEET_CLOCK_START_S"
+    )
+
+
 def _again(
-    store: Store, existing: tuple[str, int, str], digest: str, batch: BatchCreate
+    store: Store,
+    existing: tuple[str, int, str],
+    digest: str,
+    batch: BatchCreate,
+    clock_start: float,
 ) -> BatchAck:
     logged_digest, observations, logged_body = existing
     if logged_digest != digest and not _same(logged_body, batch):
         raise Conflict(f"batch {batch.seq} was already accepted with a different body", field="seq")
-    return BatchAck(
-        seq=batch.seq, duplicate=True, observations=observations, clock=store.state().clock
-    )
+    clock = max(store.state().clock, clock_start)
+    return BatchAck(seq=batch.seq, duplicate=True, observations=observations, clock=clock)
 
 
 def _same(logged_body: str, batch: BatchCreate) -> bool:

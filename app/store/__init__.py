@@ -209,8 +209,17 @@ class Store(Protocol):
         """
         ...
 
-    def advance(self, event_time: float, *, fleet_changed: bool) -> float:
-        """Move the clock to at least `event_time`, bump the revisions; returns the clock."""
+    def advance(
+        self, vehicle_id: str, event_time: float, *, fleet_changed: bool, clock_start: float
+    ) -> float:
+        """Record a batch of the vehicle at `event_time`, move the clock, bump the revisions.
+
+        Each vehicle's latest event time L_v is the largest `event_time` of its batches.  The
+        clock becomes the largest of itself, `clock_start` and the second-largest L_v among
+        the vehicles that reported (a quorum of two: one shuttle cannot drag it); while only
+        one vehicle has reported, its L_v if it is the only registered vehicle.  It never
+        goes back.  Returns the clock.
+        """
         ...
 
     def stats(self, network_id: int, net: Network) -> Stats:

@@ -35,6 +35,9 @@ __all__ = ["MemoryStore", "MemoryStores"]
 _SCALARS = frozenset(
     {
         "clock",
+        "clock_lead_vehicle",
+        "clock_lead",
+        "clock_second",
         "started",
         "revision",
         "fleet_revision",
@@ -54,6 +57,9 @@ class _Tables:
     network_name: str = "network"
     network_id: int = 1
     clock: float = 0.0
+    clock_lead_vehicle: str | None = None
+    clock_lead: float = 0.0
+    clock_second: float | None = None
     started: bool = False
     revision: int = 0
     fleet_revision: int = 0
@@ -212,10 +218,26 @@ class MemoryStore:
         """The watermark (us) of every node that has one."""
         return dict(self._t.observed_until_us)
 
-    def advance(self, event_time: float, *, fleet_changed: bool) -> float:
+    def advance(
+        self, vehicle_id: str, event_time: float, *, fleet_changed: bool, clock_start: float
+    ) -> float:
         self._keep_scalars()
         t = self._t
-        t.clock = max(t.clock, event_time)
+        # As the SQL store's statement: the two largest latest event times, from the batch.
+        lead, second = t.clock_lead, t.clock_second
+        if t.clock_lead_vehicle not in (None, vehicle_id):
+            if event_time > lead:
+                second = lead
+            elif second is None or event_time > second:
+                second = event_time
+        if t.clock_lead_vehicle is None or event_time > lead:
+            t.clock_lead_vehicle = vehicle_id
+        t.clock_lead = max(lead, event_time)
+        t.clock_second = second
+        quorum = second
+        if quorum is None and t.vehicles.keys() <= {vehicle_id}:
+            quorum = t.clock_lead  # a one-shuttle fleet drives the clock alone
+        t.clock = max(t.clock, clock_start, t.clock if quorum is None else quorum)
         t.started = True
         t.revision += 1
         t.fleet_revision += int(fleet_changed)

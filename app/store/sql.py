@@ -18,12 +18,16 @@ from sqlalchemy import (
     BigInteger,
     CursorResult,
     Engine,
+    Float,
+    String,
     any_,
     bindparam,
     case,
     delete,
+    exists,
     func,
     insert,
+    or_,
     select,
     update,
 )
@@ -85,20 +89,50 @@ _EXISTING = Precompiled(
         Batch.vehicle_id == bindparam("b_vehicle"), Batch.seq == bindparam("b_seq")
     )
 )
-_ADVANCE = Precompiled(
-    update(ServiceState)
-    .where(ServiceState.id == 1)
-    .values(
-        clock=case(
-            (ServiceState.clock < bindparam("b_time"), bindparam("b_time")),
-            else_=ServiceState.clock,
-        ),
-        started=True,
-        revision=ServiceState.revision + 1,
-        fleet_revision=ServiceState.fleet_revision + bindparam("b_fleet"),
+
+
+def _advance(greatest: Any) -> Any:
+    """The clock's update (:meth:`SqlStore.advance`), `greatest` the dialect's scalar maximum.
+
+    Every right-hand side reads the row as it was before the update.  Each vehicle's latest
+    event time only grows, so the two largest follow from the batch alone: the lead vehicle
+    only raises the lead; another one above the lead takes it over (the old lead becomes the
+    second), and below it raises the second.
+    """
+    state = ServiceState
+    vehicle = bindparam("b_vehicle", type_=String)
+    time = bindparam("b_time", type_=Float)
+    leading = or_(state.clock_lead_vehicle.is_(None), state.clock_lead_vehicle == vehicle)
+    second = case(
+        (leading, state.clock_second),
+        (time > state.clock_lead, state.clock_lead),
+        (state.clock_second.is_(None), time),
+        else_=greatest(state.clock_second, time),
     )
-    .returning(ServiceState.clock)
-)
+    lead = greatest(state.clock_lead, time)
+    alone = ~exists().where(Vehicle.id != vehicle)
+    quorum = func.coalesce(second, case((alone, lead)), state.clock)
+    return (
+        update(state)
+        .where(state.id == 1)
+        .values(
+            clock=greatest(state.clock, bindparam("b_start", type_=Float), quorum),
+            clock_lead_vehicle=case(
+                (or_(state.clock_lead_vehicle.is_(None), time > state.clock_lead), vehicle),
+                else_=state.clock_lead_vehicle,
+            ),
+            clock_lead=lead,
+            clock_second=second,
+            started=True,
+            revision=state.revision + 1,
+            fleet_revision=state.fleet_revision + bindparam("b_fleet"),
+        )
+        .returning(state.clock)
+    )
+
+
+# SQLite's many-argument max() is the scalar one.
+_ADVANCE = Precompiled({"sqlite": _advance(func.max), "postgresql": _advance(func.greatest)})
 _BUMP_FLEET = (
     update(ServiceState)
     .where(ServiceState.id == 1)
@@ -553,8 +587,15 @@ class SqlStore:
             )
             conn.execute(stmt)
 
-    def advance(self, event_time: float, *, fleet_changed: bool) -> float:
-        params = {"b_time": event_time, "b_fleet": 1 if fleet_changed else 0}
+    def advance(
+        self, vehicle_id: str, event_time: float, *, fleet_changed: bool, clock_start: float
+    ) -> float:
+        params = {
+            "b_vehicle": vehicle_id,
+            "b_time": event_time,
+            "b_start": clock_start,
+            "b_fleet": 1 if fleet_changed else 0,
+        }
         return float(_ADVANCE.execute(self._conn, params).scalar_one())
 
     def stats(self, network_id: int, net: Network) -> Stats:

@@ -1,20 +1,24 @@
 """WebSockets that push changes (WebSockets are not part of the OpenAPI document).
 
 ``/v1/vehicles/{vehicle_id}/assignments``
-    The vehicle's own token (``Authorization: Bearer <token>``, or ``?token=<token>`` for
-    clients that cannot set headers).  On connect, the current order, exactly the body of
+    The vehicle's own token.  On connect, the current order, exactly the body of
     ``GET /v1/vehicles/{vehicle_id}/assignment``; then the order again whenever it changes
     (its ``version`` or ``horizon``, or anything when a new network restarted the versions).
 
 ``/v1/stream``
-    For dashboards; open like the REST reads unless ``open_reads`` is off, then any admin or
-    vehicle token.  On connect ``{"type": "snapshot", "revision", "clock", "plan", "nodes",
-    "links"}`` (the bodies of ``GET /v1/plan``, ``/v1/posteriors/nodes`` and
+    For dashboards; needs a token as the REST reads do (any admin, viewer or vehicle token;
+    none with ``open_reads`` on).  On connect ``{"type": "snapshot", "revision", "clock",
+    "plan", "nodes", "links"}`` (the bodies of ``GET /v1/plan``, ``/v1/posteriors/nodes`` and
     ``/v1/posteriors/links``); then ``{"type": "update", ...}`` with the same fields whenever the
     service's revision moved, at most one message per poll interval (0.2 s).
 
-A refused token is closed with code 1008 (policy violation) right after the handshake, the
-reason saying why.  Messages from the client are ignored.  All database and serialization work
+A token comes as ``Authorization: Bearer <token>``; a browser, which cannot set headers, offers
+the subprotocols ``["hailfleet.bearer", <token>]`` (accepted as ``hailfleet.bearer``); the
+``?token=<token>`` query parameter is still read, for older clients (it ends up in proxies'
+logs).  A refused connection is accepted, then closed with ``4000 + `` the REST status and the
+REST message as its reason: 4401 no token or an unknown one, 4403 a token that may not (another
+vehicle's, the viewer's or the admin's on a vehicle's stream), 4404 no such vehicle (also when
+it is gone later).  Messages from the client are ignored.  All database and serialization work
 runs in the thread pool (:mod:`app.streams.service`); computing a message may plan and assign, so
 it first takes a turn at the runtime's write gate (see :class:`app.write_gate.WriteGate`).
 """
@@ -29,14 +33,13 @@ from typing import Literal
 import anyio
 from fastapi import APIRouter, WebSocket
 from starlette.concurrency import run_in_threadpool
-from starlette.status import WS_1008_POLICY_VIOLATION
 from starlette.websockets import WebSocketDisconnect
 
-from app.errors import NotFound
+from app.errors import DomainError, NotFound, status_of
 from app.runtime import Runtime
 from app.streams import service
 
-__all__ = ["POLL_INTERVAL_S", "RECHECK_S", "router"]
+__all__ = ["POLL_INTERVAL_S", "RECHECK_S", "close_code", "router"]
 
 POLL_INTERVAL_S = 0.2
 """How often a connection looks at the service state (and so at most 5 messages a second)."""
@@ -60,10 +63,29 @@ def _watcher(websocket: WebSocket) -> service.StateWatcher:
     return watcher
 
 
+def _protocols(websocket: WebSocket) -> list[str]:
+    offered = websocket.headers.get("sec-websocket-protocol", "")
+    return [p.strip() for p in offered.split(",") if p.strip()]
+
+
 def _token(websocket: WebSocket) -> str | None:
     return service.bearer_token(
-        websocket.headers.get("authorization"), websocket.query_params.get("token")
+        websocket.headers.get("authorization"),
+        _protocols(websocket),
+        websocket.query_params.get("token"),
     )
+
+
+async def _accept(websocket: WebSocket) -> None:
+    """Accept, with the bearer subprotocol if the client offered it (a browser insists)."""
+    offered = _protocols(websocket)
+    chosen = service.BEARER_PROTOCOL if service.BEARER_PROTOCOL in offered[:1] else None
+    await websocket.accept(subprotocol=chosen)
+
+
+def close_code(error: DomainError) -> int:
+    """The close code of a refusal: 4000 plus its REST status (4401, 4403, 4404)."""
+    return 4000 + status_of(error)
 
 
 def _reason(text: str) -> str:
@@ -83,10 +105,10 @@ async def _dashboard_message(
         return await run_in_threadpool(service.dashboard_message, runtime, kind)
 
 
-async def _refuse(websocket: WebSocket, reason: str) -> None:
-    """Accept, then close with 1008: every client sees the code and the reason."""
-    await websocket.accept()
-    await websocket.close(code=WS_1008_POLICY_VIOLATION, reason=_reason(reason))
+async def _refuse(websocket: WebSocket, error: DomainError) -> None:
+    """Accept, then close with the error's code: every client sees the code and the reason."""
+    await _accept(websocket)
+    await websocket.close(code=close_code(error), reason=_reason(error.message))
 
 
 async def _until_disconnect(websocket: WebSocket, push: Callable[[], Awaitable[None]]) -> None:
@@ -114,7 +136,7 @@ async def assignment_stream(websocket: WebSocket, vehicle_id: str) -> None:
     if refusal is not None:
         await _refuse(websocket, refusal)
         return
-    await websocket.accept()
+    await _accept(websocket)
     watcher = _watcher(websocket)
     horizon_s = runtime.settings.horizon_s
 
@@ -142,7 +164,7 @@ async def assignment_stream(websocket: WebSocket, vehicle_id: str) -> None:
                     message = new
                     await websocket.send_text(message)
         except NotFound as exc:
-            await websocket.close(code=WS_1008_POLICY_VIOLATION, reason=_reason(exc.message))
+            await websocket.close(code=close_code(exc), reason=_reason(exc.message))
 
     await _until_disconnect(websocket, push)
 
@@ -155,7 +177,7 @@ async def dashboard_stream(websocket: WebSocket) -> None:
     if refusal is not None:
         await _refuse(websocket, refusal)
         return
-    await websocket.accept()
+    await _accept(websocket)
     watcher = _watcher(websocket)
 
     async def push() -> None:

@@ -12,18 +12,20 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Sequence
 from typing import Literal
 
 from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
-from app.auth import Access
 from app.dispatching.schemas import LinkPosteriorPublic, NodePosteriorPublic, PlanPublic
 from app.dispatching.service import Dispatcher
+from app.errors import DomainError
 from app.runtime import Runtime
 from app.store import StateRow
 
 __all__ = [
+    "BEARER_PROTOCOL",
     "DashboardMessage",
     "StateWatcher",
     "assignment_key",
@@ -102,39 +104,44 @@ class StateWatcher:
 # -- authentication -----------------------------------------------------------------------
 
 
-def bearer_token(authorization: str | None, query_token: str | None) -> str | None:
-    """The token of an ``Authorization: Bearer`` header, else of the ``token`` query parameter.
+BEARER_PROTOCOL = "hailfleet.bearer"
+"""The WebSocket subprotocol that carries a token: a browser, which cannot set headers, offers
+``[BEARER_PROTOCOL, token]`` and the service accepts it with ``BEARER_PROTOCOL``."""
 
-    >>> bearer_token("Bearer abc", None), bearer_token(None, "xyz"), bearer_token("Basic a", None)
-    ('abc', 'xyz', None)
+
+def bearer_token(
+    authorization: str | None, protocols: Sequence[str] = (), query_token: str | None = None
+) -> str | None:
+    """The token of an ``Authorization: Bearer`` header, else of the bearer subprotocol, else
+    of the ``token`` query parameter.
+
+    >>> bearer_token("Bearer abc"), bearer_token(None, [BEARER_PROTOCOL, "xyz"])
+    ('abc', 'xyz')
+    >>> bearer_token(None, query_token="q"), bearer_token("Basic a", query_token="q")
+    ('q', None)
     """
     if authorization:
         scheme, _, credentials = authorization.strip().partition(" ")
         if scheme.lower() == "bearer" and credentials.strip():
             return credentials.strip()
         return None
+    if len(protocols) >= 2 and protocols[0] == BEARER_PROTOCOL and protocols[1]:
+        return protocols[1]
     return query_token or None
 
 
-def _refusal(
-    runtime: Runtime, token: str | None, access: Access, vehicle_id: str | None = None
-) -> str | None:
-    error = runtime.refusal(token, access, vehicle_id)
-    return None if error is None else error.message
-
-
-def vehicle_refusal(runtime: Runtime, vehicle_id: str, token: str | None) -> str | None:
+def vehicle_refusal(runtime: Runtime, vehicle_id: str, token: str | None) -> DomainError | None:
     """Why `token` may not follow `vehicle_id`'s assignments (``None``: it may).
 
     Only the vehicle's own token will do, as for ``GET /v1/vehicles/{id}/assignment``; the
-    reasons are the REST errors' messages (:func:`app.auth.refusal`).
+    errors are the REST ones (:func:`app.auth.refusal`).
     """
-    return _refusal(runtime, token, "vehicle", vehicle_id)
+    return runtime.refusal(token, "vehicle", vehicle_id)
 
 
-def reader_refusal(runtime: Runtime, token: str | None) -> str | None:
+def reader_refusal(runtime: Runtime, token: str | None) -> DomainError | None:
     """Why `token` may not read (``None``: it may), as for the REST reads."""
-    return _refusal(runtime, token, "read")
+    return runtime.refusal(token, "read")
 
 
 # -- messages -----------------------------------------------------------------------------

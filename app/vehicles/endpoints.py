@@ -5,18 +5,19 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import AdminDep, ReaderDep, ReadStoreDep, StoreDep
-from app.errors import TooLarge, Unauthorized, Unavailable, responses
+from app.errors import Forbidden, TooLarge, Unauthorized, Unavailable, responses
+from app.routing import JsonRoute
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleCreated, VehiclePublic
 
-router = APIRouter(prefix="/v1/vehicles", tags=["vehicles"])
+router = APIRouter(prefix="/v1/vehicles", tags=["vehicles"], route_class=JsonRoute)
 
 
 @router.post(
     "",
     status_code=201,
     response_model=VehicleCreated,
-    responses=responses(Unauthorized, TooLarge, Unavailable),
+    responses=responses(Unauthorized, Forbidden, TooLarge, Unavailable),
 )
 def register_vehicle(body: VehicleCreate, _admin: AdminDep, store: StoreDep) -> VehicleCreated:
     """Register a shuttle (admin); returns its id and bearer token."""

@@ -13,7 +13,7 @@ _NO_NUL = r"^[^\x00]*$"
 
 
 class VehicleCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
     name: str = Field("shuttle", min_length=1, max_length=200, pattern=_NO_NUL)
 

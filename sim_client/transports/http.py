@@ -28,7 +28,8 @@ __all__ = ["HttpTransport", "ServiceError"]
 
 Json = dict[str, Any]
 
-_POLICY_VIOLATION = 1008
+# The codes a refused WebSocket closes with: 4000 plus the REST status (4401, 4403, 4404).
+_REFUSED = range(4400, 4500)
 _RECV_TIMEOUT_S = 0.2
 _MAX_BACKOFF_S = 2.0
 
@@ -118,7 +119,7 @@ class _Follower(threading.Thread):
                     backoff = 0.05
                     self._receive(ws)
             except ConnectionClosed as closed:
-                if closed.rcvd is not None and closed.rcvd.code == _POLICY_VIOLATION:
+                if closed.rcvd is not None and closed.rcvd.code in _REFUSED:
                     self.transport._refused(self.vehicle_id, closed.rcvd.reason)
                     return
             except (OSError, TimeoutError, InvalidHandshake, InvalidURI):
@@ -365,7 +366,7 @@ class HttpTransport:
         Raises
         ------
         ServiceError
-            If the service refused a vehicle's WebSocket (code 1008).
+            If the service refused a vehicle's WebSocket (a close code 44xx).
         """
         with self._lock:
             if self._refusals:

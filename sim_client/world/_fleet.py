@@ -25,8 +25,8 @@ The fleet's protocol
   vehicle (a serving vehicle keeps going; after its drop-off it asks anew).  A vehicle
   mid-link finishes the link first.  How each kind of order is driven is in
   :mod:`sim_client.world._orders`; a waiting vehicle given ``idle`` reports its status anew.
-* :meth:`Fleet.advance_clock` sends vehicle 0's empty batch, which moves the dispatcher's
-  event-time clock (the world's horizon starts).
+* :meth:`Fleet.advance_clock` sends the empty batches of vehicles 0 and 1, which move the
+  dispatcher's event-time clock (the world's horizon starts).
 
 Customers wait during ``[t_a, t_a + wait_s)``: a free vehicle waiting at the node when they
 arrive serves them at once (the lowest-index one), and otherwise the first free vehicle to
@@ -157,8 +157,11 @@ class Fleet:
             self._queue.schedule(0.0, P_ACT, self._ask_if_needed, v)
 
     def advance_clock(self) -> None:
-        """Vehicle 0's empty batch, which moves the dispatcher's event-time clock to now."""
-        self._report(self.vehicles[0], with_status=False)
+        """The empty batches of vehicles 0 and 1, which move the dispatcher's event-time clock
+        to now: it is the second-latest of the vehicles' latest event times (a one-shuttle
+        fleet's own), and no vehicle has reported a later one."""
+        for v in self.vehicles[:2]:
+            self._report(v, with_status=False)
 
     def customer_arrives(self, c: Customer) -> None:
         """`c` starts waiting at their node, served at once by a vehicle waiting there."""

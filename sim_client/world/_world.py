@@ -14,8 +14,9 @@ The episode
   there, and how they serve customers, is the fleet's protocol
   (:mod:`sim_client.world._fleet`); what they report, the sensors'
   (:mod:`sim_client.world._sensors`).
-* At every horizon start ``h * horizon_s > 0`` vehicle 0 sends an empty batch at that event
-  time, which advances the dispatcher's event-time clock into the new horizon; then
+* At every horizon start ``h * horizon_s > 0`` vehicles 0 and 1 each send an empty batch at
+  that event time, which advances the dispatcher's event-time clock (the second-latest event
+  time of the fleet, a lone shuttle's own) into the new horizon; then
   ``transport.plan()`` is read (its ``vehicles`` are kept for the horizon cost) and pushed
   assignments are applied.
 * Every 60 s of simulated time ``transport.node_posteriors()`` is read for the estimation

@@ -32,6 +32,9 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 ADMIN = "dashboard-test-admin"
+VIEWER = "dashboard-test-viewer"
+VIEW = {"Authorization": f"Bearer {VIEWER}"}
+_ENV = {"HAILFLEET_VIEWER_TOKEN": VIEWER}
 WAIT_MS = 15_000
 """Bound on every wait for the page (except where the issue sets one)."""
 
@@ -65,7 +68,7 @@ def browser() -> Iterator[Any]:
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """One service (the default paper-campus network) for the module's tests."""
     tmp = tmp_path_factory.mktemp("dashboard-server")
-    with Server(f"sqlite:///{tmp / 'hailfleet.db'}", ADMIN, log_dir=tmp) as srv:
+    with Server(f"sqlite:///{tmp / 'hailfleet.db'}", ADMIN, env=_ENV, log_dir=tmp) as srv:
         yield srv
 
 
@@ -82,8 +85,8 @@ class Page:
         self.url = url
 
     def open(self) -> Any:
-        """Load the dashboard from ``/`` and wait for its first update."""
-        self.page.goto(self.url + "/")
+        """Load the dashboard from ``/`` with the viewer token and wait for its first update."""
+        self.page.goto(f"{self.url}/#token={VIEWER}")
         self.page.wait_for_selector("#map[data-updates]", state="attached")
         return self.page
 
@@ -121,7 +124,7 @@ def _observe(
 
 
 def _network(server: Server) -> dict[str, Any]:
-    body: dict[str, Any] = httpx.get(server.url + "/v1/network").json()
+    body: dict[str, Any] = httpx.get(server.url + "/v1/network", headers=VIEW).json()
     return body
 
 
@@ -154,7 +157,7 @@ def test_the_page_loads_cleanly_and_draws_every_node_and_link(
     p.wait_for_selector("#status[data-state='live']")
     assert p.text_content("#plan") and DEFAULT_PLANNER in p.text_content("#plan")
     # The forgetting in force, as the plan says it.
-    half_life = httpx.get(f"{server.url}/v1/plan").json()["half_life_s"]
+    half_life = httpx.get(f"{server.url}/v1/plan", headers=VIEW).json()["half_life_s"]
     want = "off (never forgets)" if half_life is None else "half-life "
     assert want in (p.text_content("#plan") or "")
     assert p.locator("#node-table tbody tr").count() == len(net["nodes"])
@@ -173,7 +176,9 @@ def test_a_posted_observation_changes_the_drawn_uncertainty_within_2_s(
     stroke, level = _link_state(p, link)
     _observe(server, "observer", link, pedestrians=3, window_s=600.0, event_time=30.0)
     posterior = next(
-        x for x in httpx.get(server.url + "/v1/posteriors/links").json() if x["link"] == link
+        x
+        for x in httpx.get(server.url + "/v1/posteriors/links", headers=VIEW).json()
+        if x["link"] == link
     )
     assert posterior["observed_s"] == 600.0
     _wait_for_new_stroke(p, link, stroke, timeout=2000)
@@ -190,9 +195,9 @@ def test_clicking_a_node_opens_its_forecast_pmf(page: Page, server: Server) -> N
     p.wait_for_selector("#forecast-chart[data-bars]")
     assert p.is_visible("#forecast-panel")
     assert p.text_content("#forecast-node") == node
-    pmf = httpx.get(f"{server.url}/v1/nodes/{node}/forecast", params={"max_count": 20}).json()[
-        "pmf"
-    ]
+    pmf = httpx.get(
+        f"{server.url}/v1/nodes/{node}/forecast", params={"max_count": 20}, headers=VIEW
+    ).json()["pmf"]
     heights = p.eval_on_selector_all(
         "#forecast-chart rect.chart-bar", "els => els.map(e => +e.getAttribute('height'))"
     )
@@ -201,7 +206,7 @@ def test_clicking_a_node_opens_its_forecast_pmf(page: Page, server: Server) -> N
     assert np.allclose(np.array(heights) / max(heights), np.array(pmf) / max(pmf), atol=1e-3)
     assert "selected" in (p.get_attribute(f'#nodes circle[data-node="{node}"]', "class") or "")
     # How old the node's evidence is, as the forecast says it.
-    age = httpx.get(f"{server.url}/v1/nodes/{node}/forecast").json()["evidence_age_s"]
+    age = httpx.get(f"{server.url}/v1/nodes/{node}/forecast", headers=VIEW).json()["evidence_age_s"]
     evidence = p.text_content("#forecast-evidence") or ""
     assert ("no evidence yet" in evidence) == (age is None), evidence
     assert age is None or "newest evidence" in evidence
@@ -250,7 +255,7 @@ def test_the_node_table_sorts_by_a_clicked_column(page: Page, server: Server) ->
     ids = p.eval_on_selector_all("#node-table tbody tr", "els => els.map(e => e.dataset.node)")
     expected = {
         n["node"]: n["expected_customers"]
-        for n in httpx.get(server.url + "/v1/posteriors/nodes").json()
+        for n in httpx.get(server.url + "/v1/posteriors/nodes", headers=VIEW).json()
     }
     values = [expected[i] for i in ids]
     assert values == sorted(values, reverse=True)
@@ -270,7 +275,7 @@ def test_a_lost_stream_shows_in_the_badge_and_reconnects(page: Page, server: Ser
             ws.connect_to_server()
 
     page.page.route_web_socket("**/v1/stream", handler)
-    page.page.goto(server.url + "/dashboard")
+    page.page.goto(f"{server.url}/dashboard#token={VIEWER}")
     page.page.wait_for_selector("#status[data-state='polling']")
     assert "lost" in page.page.text_content("#status")
     page.page.wait_for_selector("#status[data-state='live']")
@@ -279,7 +284,7 @@ def test_a_lost_stream_shows_in_the_badge_and_reconnects(page: Page, server: Ser
 
 def test_without_the_stream_the_page_polls(page: Page, server: Server) -> None:
     page.page.route_web_socket("**/v1/stream", lambda ws: ws.close())
-    page.page.goto(server.url + "/dashboard")
+    page.page.goto(f"{server.url}/dashboard#token={VIEWER}")
     page.page.wait_for_selector("#map[data-updates]", state="attached")
     link = _network(server)["links"][11]["id"]
     stroke, _level = _link_state(page.page, link)
@@ -293,7 +298,7 @@ def test_a_new_city_scale_network_is_drawn_whole_and_updated(
 ) -> None:
     net = random_city_network(2000, rng=np.random.default_rng(3)).to_dict()
     tmp = tmp_path_factory.mktemp("dashboard-city")
-    with Server(f"sqlite:///{tmp / 'hailfleet.db'}", ADMIN, log_dir=tmp) as srv:
+    with Server(f"sqlite:///{tmp / 'hailfleet.db'}", ADMIN, env=_ENV, log_dir=tmp) as srv:
         p = Page(browser, srv.url)
         try:
             page = p.open()
@@ -329,23 +334,39 @@ def test_a_new_city_scale_network_is_drawn_whole_and_updated(
             p.close()
 
 
-def test_with_closed_reads_the_page_uses_the_token_of_its_url(
-    browser: Any, tmp_path_factory: pytest.TempPathFactory
+def test_the_page_reads_with_the_token_of_its_fragment_and_forgets_the_url(
+    browser: Any, server: Server
 ) -> None:
-    tmp = tmp_path_factory.mktemp("dashboard-closed")
-    with Server(
-        f"sqlite:///{tmp / 'hailfleet.db'}", ADMIN, env={"HAILFLEET_OPEN_READS": "false"}
-    ) as srv:
-        assert httpx.get(srv.url + "/v1/network").status_code == 401
-        p = Page(browser, srv.url)
-        try:
-            p.page.goto(srv.url + "/dashboard")
-            p.page.wait_for_selector("#status[data-state='refused']")
-            assert "token" in p.page.text_content("#status")
-            p.page.goto(f"{srv.url}/dashboard?token={ADMIN}")
-            p.page.wait_for_selector("#status[data-state='live']")
-            p.page.wait_for_selector("#map[data-updates]", state="attached")
-            nodes = httpx.get(srv.url + "/v1/network", headers=srv.admin).json()["nodes"]
-            assert p.page.get_attribute("#map", "data-nodes-drawn") == str(len(nodes))
-        finally:
-            p.close()
+    assert httpx.get(server.url + "/v1/network").status_code == 401  # closed by default
+    p = Page(browser, server.url)
+    try:
+        p.page.goto(server.url + "/dashboard")
+        p.page.wait_for_selector("#status[data-state='refused']")
+        assert "token" in p.page.text_content("#status")
+        p.page.goto("about:blank")  # else only the fragment changes: no new load
+        p.errors.clear()  # the refused reads above
+        p.page.goto(f"{server.url}/dashboard#token={VIEWER}")
+        p.page.wait_for_selector("#status[data-state='live']")
+        p.page.wait_for_selector("#map[data-updates]", state="attached")
+        nodes = httpx.get(server.url + "/v1/network", headers=VIEW).json()["nodes"]
+        assert p.page.get_attribute("#map", "data-nodes-drawn") == str(len(nodes))
+        # The token left the address bar (and so the history) before anything was read.
+        assert VIEWER not in p.page.url
+        assert p.page.evaluate("history.length") >= 1
+        assert p.page.evaluate("sessionStorage.getItem('hailfleet.token')") == VIEWER
+        # A reload keeps reading, from this tab's storage.
+        p.page.reload()
+        p.page.wait_for_selector("#status[data-state='live']")
+        assert p.errors == []
+    finally:
+        p.close()
+
+
+def test_a_token_that_may_not_read_is_shown_as_refused(browser: Any, server: Server) -> None:
+    p = Page(browser, server.url)
+    try:
+        p.page.goto(f"{server.url}/dashboard#token=not-a-token")
+        p.page.wait_for_selector("#status[data-state='refused']")
+        assert "not-a-token" not in p.page.url
+    finally:
+        p.close()

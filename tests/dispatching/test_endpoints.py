@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 from app.engine import Beliefs, Network, arrival_cdf, arrival_pmf
 from app.main import create_app
 from app.settings import Settings
-from tests.conftest import ADMIN, make_settings, register
+from tests.conftest import ADMIN, ViewerClient, make_settings, register
 
 READS = [
     "/v1/network",
@@ -109,7 +109,7 @@ def test_the_plan_follows_the_next_horizon(client: TestClient) -> None:
 
 def test_the_configured_planner_is_reported(sqlite_url: str) -> None:
     settings = make_settings(sqlite_url, planner="expected_value", horizon_s=120.0)
-    with TestClient(create_app(settings, migrate_on_start=False)) as client:
+    with ViewerClient(create_app(settings, migrate_on_start=False)) as client:
         plan = client.get("/v1/plan").json()
     assert (plan["planner"], plan["eta"], plan["horizon_end"]) == ("expected_value", None, 120.0)
 
@@ -280,7 +280,7 @@ def test_closed_reads_leave_liveness_open(closed: TestClient) -> None:
 
 def test_a_plan_for_a_busy_node_is_served(sqlite_url: str) -> None:
     settings: Settings = make_settings(sqlite_url)
-    with TestClient(
+    with ViewerClient(
         create_app(settings, migrate_on_start=False), raise_server_exceptions=False
     ) as c:
         net = _net(c)

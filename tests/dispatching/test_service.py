@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from fastapi.testclient import TestClient
 
-from tests.conftest import register
+from tests.conftest import ViewerClient, register
 
 
 def _report(
@@ -45,7 +45,7 @@ def test_an_explorer_keeps_its_route_until_it_is_driven(database_url: str) -> No
     from app.main import create_app
     from tests.conftest import make_settings
 
-    with TestClient(create_app(make_settings(database_url, planner="sensing"))) as c:
+    with ViewerClient(create_app(make_settings(database_url, planner="sensing"))) as c:
         net = c.get("/v1/network").json()
         dest = {link["id"]: link["destination"] for link in net["links"]}
         a, auth_a = register(c, "a")
@@ -126,7 +126,7 @@ def test_a_fresh_deployment_explores_before_it_waits(database_url: str) -> None:
     from tests.conftest import make_settings
 
     # The service's own default prior (prior_link_alpha unset): app.engine.exploring_prior.
-    with TestClient(create_app(make_settings(database_url, prior_link_alpha=None))) as c:
+    with ViewerClient(create_app(make_settings(database_url, prior_link_alpha=None))) as c:
         nodes = [n["id"] for n in c.get("/v1/network").json()["nodes"]]
         fleet = [register(c, f"v{i}") for i in range(5)]
         for i, (vid, auth) in enumerate(fleet):
@@ -143,7 +143,7 @@ def test_a_vehicle_leaving_its_slot_does_not_move_another_waiting_one(database_u
     from tests.conftest import make_settings
 
     settings = make_settings(database_url, planner="expected_value", prior_link_alpha=None)
-    with TestClient(create_app(settings)) as c:
+    with ViewerClient(create_app(settings)) as c:
         net = c.get("/v1/network").json()
         nodes = [n["id"] for n in net["nodes"]]
         fleet = [register(c, f"v{i}") for i in range(2)]
@@ -182,7 +182,7 @@ def test_an_explorer_keeps_its_route_into_the_next_horizon(database_url: str) ->
     from app.main import create_app
     from tests.conftest import make_settings
 
-    with TestClient(create_app(make_settings(database_url, planner="sensing"))) as c:
+    with ViewerClient(create_app(make_settings(database_url, planner="sensing"))) as c:
         net = c.get("/v1/network").json()
         dest = {link["id"]: link["destination"] for link in net["links"]}
         vid, auth = register(c)
@@ -203,7 +203,7 @@ def test_a_pooled_planner_plans_and_reads_under_the_pooled_prior(database_url: s
     from tests.conftest import make_settings
 
     settings = make_settings(database_url, planner="pooled_served", prior_link_alpha=0.02)
-    with TestClient(create_app(settings)) as c:
+    with ViewerClient(create_app(settings)) as c:
         net = c.get("/v1/network").json()
         node = net["nodes"][0]["id"]
         out = [link["id"] for link in net["links"] if link["origin"] == node]
@@ -256,12 +256,12 @@ def test_the_paper_planners_report_no_pooled_prior(client: TestClient) -> None:
 def test_the_default_planner_is_pooled_served(database_url: str) -> None:
     from app.main import create_app
     from app.settings import DEFAULT_PLANNER, Settings
-    from tests.conftest import ADMIN
+    from tests.conftest import ADMIN, VIEWER
 
     assert DEFAULT_PLANNER == "pooled_served"
-    settings = Settings(database_url=database_url, admin_token=ADMIN)
+    settings = Settings(database_url=database_url, admin_token=ADMIN, viewer_token=VIEWER)
     assert settings.planner == "pooled_served"
-    with TestClient(create_app(settings)) as c:
+    with ViewerClient(create_app(settings)) as c:
         plan = c.get("/v1/plan").json()
         assert plan["planner"] == "pooled_served"
         # Nothing observed yet: the pooled prior is the configured one.

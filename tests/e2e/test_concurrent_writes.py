@@ -59,7 +59,7 @@ def _jobs(
             jobs.append((f"batch {vid}/{seq}", post(vid, auth, body)))
         for _ in range(ASSIGNMENT_READS_PER_VEHICLE):
             jobs.append((f"assignment {vid}", get(f"/v1/vehicles/{vid}/assignment", auth)))
-    jobs += [(f"plan {i}", get("/v1/plan")) for i in range(PLAN_READS)]
+    jobs += [(f"plan {i}", get("/v1/plan", srv.admin)) for i in range(PLAN_READS)]
     rng.shuffle(jobs)
     return jobs
 
@@ -102,7 +102,7 @@ def test_a_burst_of_concurrent_writes_all_succeed(database_url: str, tmp_path: P
             f"{len(failures)} of {len(jobs)} requests failed: {failures[:5]}\n{srv.log_tail()}"
         )
         with httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False) as http:
-            vehicles = http.get("/v1/vehicles").json()
+            vehicles = http.get("/v1/vehicles", headers=srv.admin).json()
             assert len(vehicles) == FLEET + REGISTRATIONS
             assert all(v["node"] is not None for v in vehicles if v["name"].startswith("f"))
             for vid, auth in fleet:

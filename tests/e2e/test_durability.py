@@ -101,7 +101,7 @@ class Stream:
 
 def _register(srv: Server, n: int) -> tuple[list[tuple[str, dict[str, str]]], list[str], list[str]]:
     with httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False) as http:
-        net = http.get("/v1/network").json()
+        net = http.get("/v1/network", headers=srv.admin).json()
         fleet = []
         for i in range(n):
             r = http.post("/v1/vehicles", json={"name": f"d{i}"}, headers=srv.admin)

@@ -9,7 +9,7 @@ from fastapi.testclient import TestClient
 
 from app.engine import grid_network
 from app.scenarios import paper_campus_network_data
-from tests.conftest import register
+from tests.conftest import VIEW, register
 
 
 def _ring(n: int = 3) -> dict[str, Any]:
@@ -57,19 +57,19 @@ def test_the_admin_replaces_the_network(client: TestClient, admin: dict[str, str
 
 
 @pytest.mark.parametrize(
-    "headers",
-    [{}, {"Authorization": "Bearer wrong"}, "vehicle"],
-    ids=["none", "wrong", "vehicle-token"],
+    ("headers", "status"),
+    [({}, 401), ({"Authorization": "Bearer wrong"}, 401), ("vehicle", 403), (VIEW, 403)],
+    ids=["none", "wrong", "vehicle-token", "viewer-token"],
 )
 def test_only_the_admin_replaces_the_network(
-    client: TestClient, headers: dict[str, str] | str
+    client: TestClient, headers: dict[str, str] | str, status: int
 ) -> None:
     if headers == "vehicle":
         headers = register(client)[1]
     assert isinstance(headers, dict)
     r = client.put("/v1/network", json=_ring(), headers=headers)
-    assert r.status_code == 401
-    assert r.json()["error"] == "unauthorized"
+    assert r.status_code == status
+    assert r.json()["error"] == {401: "unauthorized", 403: "forbidden"}[status]
     assert client.get("/v1/network").json()["id"] == 1
 
 

@@ -63,7 +63,9 @@ def test_concurrent_vehicles_lose_no_update(
         monkeypatch.setenv(name, value)
     with (
         Server(database_url, ADMIN, log_dir=tmp_path, env=env) as srv,
-        httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False) as http,
+        httpx.Client(
+            base_url=srv.url, timeout=TIMEOUT, trust_env=False, headers=srv.admin
+        ) as http,  # reads as the admin; every vehicle's write names its own token
     ):
         net = http.get("/v1/network").json()
         nodes = [n["id"] for n in net["nodes"]]

@@ -29,7 +29,7 @@ from app.observations.forgetting import FRACTION_BITS, Forgetting
 from app.observations.rebuild import rebuild
 from app.store.delta import split
 from app.store.log import LogStore
-from tests.conftest import make_settings, register
+from tests.conftest import ViewerClient, make_settings, register
 from tests.e2e.server import random_batch
 from tests.observations.reference import new_share
 
@@ -92,7 +92,7 @@ def _post(client: TestClient, vid: str, auth: dict[str, str], body: dict[str, An
 def test_the_worked_example(database_url: str) -> None:
     """Half-life 600 s: 8 pedestrians in 20 s at t = 100 s weigh 4 in 10 s at clock 700 s."""
     s = make_settings(database_url, half_life_s=600.0)
-    with TestClient(create_app(s, migrate_on_start=False)) as client:
+    with ViewerClient(create_app(s, migrate_on_start=False)) as client:
         vid, auth = register(client)
         first = client.get("/v1/network").json()["links"][0]
         link, origin = first["id"], first["origin"]
@@ -164,12 +164,28 @@ def _posteriors(client: TestClient) -> tuple[dict[str, Any], dict[str, Any]]:
     return links, nodes
 
 
+def _assert_weighed_by_the_formula(
+    client: TestClient, bodies: list[dict[str, Any]], half_life: float, clock: float
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    links, nodes = _posteriors(client)
+    want_links, want_nodes = _reference(bodies, half_life, clock)
+    for link_id, post in links.items():
+        ped, sec = want_links.get(link_id, [0.0, 0.0])
+        assert post["pedestrians"] == pytest.approx(ped, rel=1e-9, abs=1e-12), link_id
+        assert post["observed_s"] == pytest.approx(sec, rel=1e-9, abs=1e-12), link_id
+    for node_id, post in nodes.items():
+        cus, non = want_nodes.get(node_id, [0.0, 0.0])
+        assert post["customers"] == pytest.approx(cus, rel=1e-9, abs=1e-12), node_id
+        assert post["non_customers"] == pytest.approx(non, rel=1e-9, abs=1e-12), node_id
+    return links, nodes
+
+
 def test_the_service_forgets_by_the_formula_and_rebuilds_exactly(database_url: str) -> None:
     """Seeded: 120 batches from 3 vehicles over 40 minutes, half-life 300 s."""
     half_life = 300.0
     s = make_settings(database_url, half_life_s=half_life)
     rng = random.Random(20261217)
-    with TestClient(create_app(s, migrate_on_start=False)) as client:
+    with ViewerClient(create_app(s, migrate_on_start=False)) as client:
         net = client.get("/v1/network").json()
         node_ids = [n["id"] for n in net["nodes"]]
         link_ids = [link["id"] for link in net["links"]]
@@ -182,16 +198,15 @@ def test_the_service_forgets_by_the_formula_and_rebuilds_exactly(database_url: s
                 body = random_batch(rng, seq, round(t, 3), link_ids, node_ids)
                 clock = _post(client, vid, auth, body)
                 bodies.append(body)
-        links, nodes = _posteriors(client)
-        want_links, want_nodes = _reference(bodies, half_life, clock)
-        for link_id, post in links.items():
-            ped, sec = want_links.get(link_id, [0.0, 0.0])
-            assert post["pedestrians"] == pytest.approx(ped, rel=1e-9, abs=1e-12), link_id
-            assert post["observed_s"] == pytest.approx(sec, rel=1e-9, abs=1e-12), link_id
-        for node_id, post in nodes.items():
-            cus, non = want_nodes.get(node_id, [0.0, 0.0])
-            assert post["customers"] == pytest.approx(cus, rel=1e-9, abs=1e-12), node_id
-            assert post["non_customers"] == pytest.approx(non, rel=1e-9, abs=1e-12), node_id
+        # The clock is the second-latest vehicle's time: the last batch is ahead of it, and
+        # weighs by the formula all the same.
+        assert clock == bodies[-2]["event_time"] < bodies[-1]["event_time"]
+        _assert_weighed_by_the_formula(client, bodies, half_life, clock)
+        # Every vehicle reports once more (an empty batch): the clock is then the latest.
+        for vid, auth in fleet:
+            clock = _post(client, vid, auth, {"seq": 41, "event_time": round(t + 1.0, 3)})
+        assert clock == round(t + 1.0, 3)
+        links, nodes = _assert_weighed_by_the_formula(client, bodies, half_life, clock)
         # Something was forgotten: the oldest evidence weighs little by now.
         assert sum(p["pedestrians"] for p in links.values()) < 0.5 * sum(
             lc["pedestrians"] for b in bodies for lc in b["link_counts"]
@@ -215,7 +230,7 @@ def test_the_service_forgets_by_the_formula_and_rebuilds_exactly(database_url: s
 
 def test_a_service_started_with_another_half_life_sums_the_log_again(database_url: str) -> None:
     rng = random.Random(5)
-    with TestClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
+    with ViewerClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
         net = client.get("/v1/network").json()
         node_ids = [n["id"] for n in net["nodes"]]
         link_ids = [link["id"] for link in net["links"]]
@@ -226,7 +241,7 @@ def test_a_service_started_with_another_half_life_sums_the_log_again(database_ur
     assert _rebuild(database_url, None) == []
     for half_life in (120.0, 600.0, None):
         s = make_settings(database_url, half_life_s=half_life)
-        with TestClient(create_app(s, migrate_on_start=False)) as client:
+        with ViewerClient(create_app(s, migrate_on_start=False)) as client:
             links, nodes = _posteriors(client)
             assert _rebuild(database_url, half_life) == []
         if half_life is None:  # back to the exact counts

@@ -16,7 +16,7 @@ from app.observations.schemas import BatchAck, BatchCreate
 from app.observations.service import ingest
 from app.store.sql import SqlStore, SqlStores
 from app.write_gate import WriteGate
-from tests.conftest import make_settings, register
+from tests.conftest import ADMIN, VIEW, ViewerClient, make_settings, register
 from tests.e2e.server import stored_totals
 from tests.observations.reference import stored_watermarks
 
@@ -168,6 +168,98 @@ def test_event_times_far_ahead_of_the_clock_are_rejected(client: TestClient) -> 
     assert r.status_code == 422 and r.json()["field"] == "event_time"
 
 
+def _status(seq: int, node: str, t: float) -> dict[str, Any]:
+    return {"seq": seq, "event_time": t, "status": {"node": node, "state": "free", "time": t}}
+
+
+def _post(client: TestClient, vehicle: tuple[str, dict[str, str]], body: dict[str, Any]) -> Any:
+    vid, auth = vehicle
+    return client.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth)
+
+
+def _refused_ahead(r: Any) -> str:
+    assert r.status_code == 422, r.text
+    assert (r.json()["error"], r.json()["field"]) == ("invalid", "event_time")
+    return str(r.json()["message"])
+
+
+def test_a_far_future_first_batch_is_refused_on_a_fresh_database(client: TestClient) -> None:
+    nodes, _links = _ids(client)
+    rogue = register(client, "rogue")
+    message = _refused_ahead(_post(client, rogue, _status(1, nodes[0], 9.9e11)))
+    assert "service clock 0.0" in message and "has not started" in message
+    assert "HAILFLEET_CLOCK_START_S" in message
+    # Nothing was kept (its seq is free), and the tolerance is inclusive.
+    assert _refused_ahead(_post(client, rogue, _status(1, nodes[0], 3600.5)))
+    r = _post(client, rogue, _status(1, nodes[0], 3600.0))
+    assert r.status_code == 200 and r.json()["clock"] == 3600.0  # a one-shuttle fleet
+
+
+def test_one_shuttle_among_two_cannot_drag_the_clock(client: TestClient) -> None:
+    nodes, _links = _ids(client)
+    honest, rogue = register(client, "honest"), register(client, "rogue")
+    # Ten batches, each just inside the tolerance, from the rogue alone: the clock stays.
+    for seq in range(1, 11):
+        r = _post(client, rogue, _status(seq, nodes[1], 3599.0 + seq / 10))
+        assert r.status_code == 200 and r.json()["clock"] == 0.0, r.text
+    assert "has not started" in _refused_ahead(_post(client, rogue, _status(11, nodes[1], 3601)))
+    # The clock is the second-latest event time: the honest shuttle's, never the rogue's.
+    honest_times = [120.0, 60.0, 400.0]
+    for seq, t in enumerate(honest_times, start=1):
+        r = _post(client, honest, _status(seq, nodes[0], t))
+        assert r.status_code == 200 and r.json()["clock"] == max(honest_times[:seq]), r.text
+        ahead = _post(client, rogue, _status(10 + 2 * seq, nodes[1], r.json()["clock"] + 3599))
+        assert ahead.status_code == 200 and ahead.json()["clock"] == max(honest_times[:seq])
+        far = _post(client, rogue, _status(11 + 2 * seq, nodes[1], 9.9e11))
+        message = _refused_ahead(far)
+        assert f"service clock {max(honest_times[:seq])}" in message
+        assert "second-latest" in message and "HAILFLEET_CLOCK_START_S" in message
+    # Plans follow the honest clock's horizon; a retry is acknowledged with the clock too.
+    assert client.get("/v1/plan", headers=honest[1]).json()["horizon"] == 1
+    again = _post(client, honest, _status(3, nodes[0], 400.0))
+    assert again.json()["duplicate"] is True and again.json()["clock"] == 400.0
+
+
+def test_a_one_shuttle_fleet_drives_the_clock_until_a_second_registers(client: TestClient) -> None:
+    nodes, _links = _ids(client)
+    only = register(client, "only")
+    for seq in range(1, 4):
+        r = _post(client, only, _status(seq, nodes[0], 3000.0 * seq))
+        assert r.status_code == 200 and r.json()["clock"] == 3000.0 * seq
+    other = register(client, "other")
+    assert _post(client, only, _status(4, nodes[0], 12_000.0)).json()["clock"] == 9000.0
+    assert _post(client, other, _status(1, nodes[1], 9500.0)).json()["clock"] == 9500.0
+
+
+def test_the_clock_starts_at_hailfleet_clock_start_s(database_url: str) -> None:
+    unix = 1_780_000_000.0
+    with ViewerClient(
+        create_app(make_settings(database_url, clock_start_s=unix), migrate_on_start=False)
+    ) as client:
+        net = client.get("/v1/network", headers={"Authorization": f"Bearer {ADMIN}"}).json()
+        nodes = [n["id"] for n in net["nodes"]]
+        a, b = register(client, "a"), register(client, "b")
+        # The first batch of Unix time is accepted, and the clock starts there.
+        r = _post(client, a, _status(1, nodes[0], unix + 30.0))
+        assert r.status_code == 200 and r.json()["clock"] == unix
+        assert _post(client, b, _status(1, nodes[1], unix + 20.0)).json()["clock"] == unix + 20
+        message = _refused_ahead(_post(client, a, _status(2, nodes[0], unix + 3700.0)))
+        assert f"service clock {unix + 20}" in message
+        assert client.get("/v1/plan", headers=b[1]).json()["horizon"] == (unix + 20) // 300
+    # After a long outage every shuttle is far ahead: the operator raises the start.
+    later = unix + 86_400.0
+    with ViewerClient(
+        create_app(make_settings(database_url, clock_start_s=later), migrate_on_start=False)
+    ) as client:
+        r = _post(client, a, _status(3, nodes[0], later + 10.0))
+        assert r.status_code == 200 and r.json()["clock"] == later
+        assert _post(client, b, _status(2, nodes[1], later + 5.0)).json()["clock"] == later + 5
+    # Lowering it again moves nothing back.
+    with ViewerClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
+        again = _post(client, b, _status(2, nodes[1], later + 5.0))
+        assert again.json() == {"seq": 2, "duplicate": True, "observations": 1, "clock": later + 5}
+
+
 def test_oversized_batches_are_refused(client: TestClient) -> None:
     _nodes, links = _ids(client)
     vid, auth = register(client)
@@ -194,11 +286,12 @@ def test_tokens_guard_every_write(client: TestClient, admin: dict[str, str]) -> 
     assert client.post(url, json=body).status_code == 401
     assert client.post(url, json=body, headers={"Authorization": "Bearer nope"}).status_code == 401
     assert client.post(url, json=body, headers=other_auth).status_code == 403
-    assert client.post(url, json=body, headers=admin).status_code == 401
+    assert client.post(url, json=body, headers=admin).status_code == 403
+    assert client.post(url, json=body, headers=VIEW).status_code == 403
     assert client.post("/v1/vehicles", json={"name": "x"}).status_code == 401
-    assert client.post("/v1/vehicles", json={"name": "x"}, headers=auth).status_code == 401
+    assert client.post("/v1/vehicles", json={"name": "x"}, headers=auth).status_code == 403
     assert (
-        client.put("/v1/network", json={"nodes": [], "links": []}, headers=auth).status_code == 401
+        client.put("/v1/network", json={"nodes": [], "links": []}, headers=auth).status_code == 403
     )
     assert _link_post(client, links[0])["pedestrians"] == 0
 
@@ -310,7 +403,7 @@ def test_in_a_group_commit_a_later_batch_sees_the_earlier_one_s_watermark(
 ) -> None:
     """Batches that share one SQLite transaction (each in its savepoint) count in queue order."""
     settings = make_settings(sqlite_url)
-    with TestClient(create_app(settings, migrate_on_start=False)) as client:
+    with ViewerClient(create_app(settings, migrate_on_start=False)) as client:
         nodes, _links = _ids(client)
         fleet = [register(client, f"g{i}")[0] for i in range(4)]
         runtime = client.app.state.runtime  # type: ignore[attr-defined]

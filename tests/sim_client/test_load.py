@@ -94,7 +94,7 @@ def test_errors_are_counted_by_status(server: Server) -> None:
         admin_token="not-the-admin-token",
         rng=np.random.default_rng(6),
     )
-    assert summary.errors == {"401": 2}
+    assert summary.errors == {"401": 1}  # reading the network, before any registration
     assert summary.registered == 0
     assert summary.stopped_by == "error"
 

@@ -1,8 +1,9 @@
 """The in-memory store behaves as the SQL store: the same service calls give the same answers.
 
-A scripted fleet (fixed ids, random but seeded reports) drives ``ingest`` and the
-``Dispatcher`` on both stores; every assignment, plan and posterior must agree exactly.  A
-write transaction that raises leaves the in-memory tables as they were.
+A scripted fleet (fixed ids, random but seeded reports, the vehicles' clocks apart and their
+batches out of order) drives ``ingest`` and the ``Dispatcher`` on both stores; every
+assignment, plan, posterior and the event-time clock must agree exactly.  A write transaction
+that raises leaves the in-memory tables as they were.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import random
 from typing import Any
 
 import pytest
-from fastapi.testclient import TestClient
+from sqlalchemy import select
 
 from app.dashboard import service as dashboard_service
 from app.dispatching import counters
@@ -20,6 +21,7 @@ from app.dispatching.service import Dispatcher
 from app.engine import Network
 from app.errors import Conflict, Invalid
 from app.main import create_app
+from app.models import ServiceState
 from app.observability import Metrics
 from app.observations.schemas import BatchCreate
 from app.observations.service import ingest
@@ -28,9 +30,12 @@ from app.settings import Settings
 from app.store import OrderRow
 from app.store.memory import MemoryStores
 from app.vehicles import service as vehicles_service
-from tests.conftest import make_settings
+from tests.conftest import ViewerClient, make_settings
+from tests.e2e.server import stored_totals
 
 VEHICLES = ("va", "vb", "vc", "vd")
+# How far ahead each vehicle's clock runs: vd leads by three horizons, alone.
+SKEW_S = {"va": 0.0, "vb": 45.0, "vc": 0.0, "vd": 900.0}
 
 
 class _Memory:
@@ -49,7 +54,8 @@ def _script(net: Network, seed: int) -> list[tuple[str, dict[str, Any]]]:
     serving = dict.fromkeys(VEHICLES, False)
     for k in range(160):
         v = VEHICLES[k % len(VEHICLES)]
-        t = 7.5 * k
+        # Now and then a batch cut before the vehicle's previous one (it arrives late).
+        t = max(0.0, 7.5 * k + SKEW_S[v] - rng.choice((0.0, 0.0, 0.0, 40.0)))
         seq[v] += 1
         body: dict[str, Any] = {"seq": seq[v], "event_time": t}
         if k >= len(VEHICLES):
@@ -137,7 +143,23 @@ def _run(ctx: Any, script: list[tuple[str, dict[str, Any]]]) -> list[Any]:
     with ctx.stores.write() as store:
         network_id, net = store.current_network()
         seen.append(store.node_watermarks(network_id, range(net.n_nodes)))
+    seen.append(_clock_row(ctx.stores))
     return seen
+
+
+def _clock_row(stores: Any) -> tuple[Any, ...]:
+    """The clock and the two latest event times it is kept by."""
+    if isinstance(stores, MemoryStores):
+        t = stores._tables
+        return (t.clock, t.clock_lead_vehicle, t.clock_lead, t.clock_second)
+    with stores.read() as store:
+        query = select(
+            ServiceState.clock,
+            ServiceState.clock_lead_vehicle,
+            ServiceState.clock_lead,
+            ServiceState.clock_second,
+        )
+        return tuple(store.session.execute(query).one())
 
 
 @pytest.mark.parametrize(
@@ -154,7 +176,7 @@ def test_memory_store_answers_as_the_sql_store(
     database_url: str, planner: str, half_life: float | None
 ) -> None:
     settings = make_settings(database_url, planner=planner, half_life_s=half_life)
-    with TestClient(create_app(settings, migrate_on_start=False)) as client:
+    with ViewerClient(create_app(settings, migrate_on_start=False)) as client:
         runtime = client.app.state.runtime  # type: ignore[attr-defined]
         with runtime.stores.read() as store:
             _id, net = store.current_network()
@@ -171,9 +193,17 @@ def test_memory_store_answers_as_the_sql_store(
         if o["node"] == net.node_ids[0]
     ]
     # The hot node's watermark is the latest end of its windows; it counted fewer pedestrians
-    # than were reported (the last node posteriors are four answers back).
-    assert memory[-1][0] == round(max(o["time"] for o in hot) * 1e6)
-    assert 0 < memory[-4][0]["non_customers"] < sum(o["non_customers"] for o in hot)
+    # than were reported.  (The counts as stored: with forgetting, the last node posteriors,
+    # five answers back, weigh vd's observations, ahead of the clock, more than one each.)
+    assert memory[-2][0] == round(max(o["time"] for o in hot) * 1e6)
+    counted = stored_totals(database_url).non_customers[net.node_ids[0]]
+    assert 0 < counted < sum(o["non_customers"] for o in hot)
+    assert memory[-5][0]["node"] == net.node_ids[0] and memory[-5][0]["non_customers"] > 0
+    # The clock is the second-latest of the vehicles' latest event times, never vd's.
+    latest = {v: max(b["event_time"] for u, b in script if u == v) for v in VEHICLES}
+    second = sorted(latest.values())[-2]
+    assert memory[-1] == (second, "vd", latest["vd"], second)
+    assert second < latest["vd"] - 800
 
 
 def _tables(stores: MemoryStores) -> Any:

@@ -6,14 +6,13 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
-from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 
 from app.main import create_app
 from app.observations.delta import count_node_windows
 from app.store.delta import Delta
 from app.store.sql import NODE_WINDOWS_LOCK
-from tests.conftest import ADMIN, make_settings
+from tests.conftest import ADMIN, ViewerClient, make_settings
 
 N = 120
 
@@ -34,7 +33,7 @@ def _window_delta(*windows: tuple[int, int, int, int]) -> Delta:
 
 
 def test_watermarks_are_read_for_any_nodes_and_only_move_forward(database_url: str) -> None:
-    with TestClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
+    with ViewerClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
         r = client.put("/v1/network", json=_ring(), headers={"Authorization": f"Bearer {ADMIN}"})
         assert r.status_code == 200, r.text
         stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
@@ -69,7 +68,7 @@ def test_postgres_batches_with_node_windows_take_turns(database_url: str) -> Non
     if not database_url.startswith("postgresql"):
         pytest.skip("an advisory lock on PostgreSQL only (SQLite's writers are serial)")
     other = create_engine(database_url, isolation_level="AUTOCOMMIT")
-    with TestClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
+    with ViewerClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
         stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
 
         def free() -> bool:

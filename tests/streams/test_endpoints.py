@@ -21,8 +21,8 @@ from starlette.types import Message
 
 from app.main import create_app
 from app.streams.endpoints import POLL_INTERVAL_S
-from app.streams.service import read_state
-from tests.conftest import ADMIN, make_settings, register
+from app.streams.service import BEARER_PROTOCOL, read_state
+from tests.conftest import ADMIN, VIEW, make_settings, register
 
 TIMEOUT_S = 10.0
 
@@ -133,11 +133,14 @@ def test_a_new_horizon_pushes_a_new_order(client: TestClient) -> None:
     with client.websocket_connect(f"/v1/vehicles/{vid}/assignments", headers=auth) as ws:
         first = _receive(ws)
         assert first["horizon"] == 0
-        # Another vehicle's report moves the clock into the next horizon.
+        # Another vehicle joins; once both report from the next horizon the clock (the
+        # second-latest vehicle's time) is in it.
         other, other_auth = register(client, "other")
         status = {"node": nodes[3], "state": "free", "time": horizon_s + 1}
         body = {"seq": 1, "event_time": horizon_s + 1, "status": status}
         _post(client, other, other_auth, body)
+        status = {"node": nodes[2], "state": "free", "time": horizon_s + 2}
+        _post(client, vid, auth, {"seq": 2, "event_time": horizon_s + 2, "status": status})
         later = _receive_until(ws, lambda b: b["horizon"] == 1)
         assert later["version"] > first["version"]
 
@@ -160,10 +163,21 @@ def test_loading_a_network_pushes_the_cleared_order(
 
 
 @pytest.mark.parametrize(
-    "how",
-    ["missing", "wrong", "other vehicle", "admin", "not bearer", "wrong query"],
+    ("how", "code"),
+    [
+        ("missing", 4401),
+        ("wrong", 4401),
+        ("other vehicle", 4403),
+        ("admin", 4403),
+        ("viewer", 4403),
+        ("not bearer", 4401),
+        ("wrong query", 4401),
+        ("wrong subprotocol", 4401),
+    ],
 )
-def test_a_refused_token_is_closed_with_policy_violation(client: TestClient, how: str) -> None:
+def test_a_refused_token_is_closed_with_its_rest_status(
+    client: TestClient, how: str, code: int
+) -> None:
     vid, auth = register(client)
     _other, other_auth = register(client, "other")
     headers = {
@@ -171,25 +185,44 @@ def test_a_refused_token_is_closed_with_policy_violation(client: TestClient, how
         "wrong": {"Authorization": "Bearer nope"},
         "other vehicle": other_auth,
         "admin": {"Authorization": f"Bearer {ADMIN}"},
+        "viewer": dict(VIEW),
         "not bearer": {"Authorization": auth["Authorization"].replace("Bearer", "Basic")},
         "wrong query": {},
+        "wrong subprotocol": {},
     }[how]
     query = "?token=nope" if how == "wrong query" else ""
-    with client.websocket_connect(f"/v1/vehicles/{vid}/assignments{query}", headers=headers) as ws:
+    protocols = [BEARER_PROTOCOL, "nope"] if how == "wrong subprotocol" else None
+    with client.websocket_connect(
+        f"/v1/vehicles/{vid}/assignments{query}", headers=headers, subprotocols=protocols
+    ) as ws:
         message = _closed(ws)
-    assert message["code"] == 1008
+    assert message["code"] == code
     assert message["reason"]
 
 
-def test_an_unknown_vehicle_is_closed_with_policy_violation(client: TestClient) -> None:
+def test_the_token_may_come_as_a_subprotocol(client: TestClient) -> None:
+    vid, auth = register(client)
+    token = auth["Authorization"].removeprefix("Bearer ")
+    with client.websocket_connect(
+        f"/v1/vehicles/{vid}/assignments", subprotocols=[BEARER_PROTOCOL, token]
+    ) as ws:
+        assert ws.accepted_subprotocol == BEARER_PROTOCOL
+        assert _receive(ws)["vehicle_id"] == vid
+    viewer = VIEW["Authorization"].removeprefix("Bearer ")
+    with client.websocket_connect("/v1/stream", subprotocols=[BEARER_PROTOCOL, viewer]) as ws:
+        assert ws.accepted_subprotocol == BEARER_PROTOCOL
+        assert _receive(ws)["type"] == "snapshot"
+
+
+def test_an_unknown_vehicle_is_closed_with_not_found(client: TestClient) -> None:
     admin = {"Authorization": f"Bearer {ADMIN}"}
     with client.websocket_connect("/v1/vehicles/vnope/assignments", headers=admin) as ws:
         message = _closed(ws)
-    assert (message["code"], message["reason"]) == (1008, "no vehicle 'vnope'")
+    assert (message["code"], message["reason"]) == (4404, "no vehicle 'vnope'")
     long_id = "v" + "\u00e9" * 100  # the reason is cut to the 123 bytes a close frame holds
     with client.websocket_connect(f"/v1/vehicles/{long_id}/assignments", headers=admin) as ws:
         message = _closed(ws)
-    assert message["code"] == 1008
+    assert message["code"] == 4404
     assert message["reason"].startswith("no vehicle 'v\u00e9")
     assert 120 <= len(message["reason"].encode()) <= 123
 
@@ -198,13 +231,13 @@ def test_a_nul_in_the_vehicle_id_is_refused_not_an_error(client: TestClient) -> 
     _vid, auth = register(client)
     with client.websocket_connect("/v1/vehicles/v%00x/assignments", headers=auth) as ws:
         message = _closed(ws)
-    assert message["code"] == 1008
+    assert message["code"] == 4403
 
 
 def test_the_dashboard_stream_sends_a_snapshot_then_updates(client: TestClient) -> None:
     nodes, links = _ids(client)
     vid, auth = register(client)
-    with client.websocket_connect("/v1/stream") as ws:
+    with client.websocket_connect("/v1/stream", headers=dict(VIEW)) as ws:
         snap = _receive(ws)
         assert snap["type"] == "snapshot"
         assert set(snap) == {"type", "revision", "clock", "plan", "nodes", "links"}
@@ -227,7 +260,7 @@ def test_the_dashboard_stream_sends_a_snapshot_then_updates(client: TestClient) 
 def test_the_dashboard_stream_coalesces_bursts(client: TestClient) -> None:
     _nodes, links = _ids(client)
     vid, auth = register(client)
-    with client.websocket_connect("/v1/stream") as ws:
+    with client.websocket_connect("/v1/stream", headers=dict(VIEW)) as ws:
         _receive(ws)
         start = time.monotonic()
         for seq in range(1, 21):
@@ -248,22 +281,25 @@ def test_the_dashboard_stream_coalesces_bursts(client: TestClient) -> None:
         _nothing_within(ws, 0.5)
 
 
+def test_the_dashboard_stream_needs_a_token(client: TestClient) -> None:
+    with client.websocket_connect("/v1/stream") as ws:
+        assert _closed(ws)["code"] == 4401
+    with client.websocket_connect("/v1/stream?token=nope") as ws:
+        assert _closed(ws)["code"] == 4401
+    _vid, auth = register(client)
+    with client.websocket_connect("/v1/stream", headers=auth) as ws:
+        assert _receive(ws)["type"] == "snapshot"
+    with client.websocket_connect(f"/v1/stream?token={ADMIN}") as ws:
+        assert _receive(ws)["type"] == "snapshot"
+
+
 @pytest.fixture
-def closed_reads(database_url: str) -> Iterator[TestClient]:
-    settings = make_settings(database_url, open_reads=False)
+def open_reads(database_url: str) -> Iterator[TestClient]:
+    settings = make_settings(database_url, open_reads=True)
     with TestClient(create_app(settings, migrate_on_start=False)) as c:
         yield c
 
 
-def test_the_dashboard_stream_needs_a_token_when_reads_are_closed(
-    closed_reads: TestClient,
-) -> None:
-    with closed_reads.websocket_connect("/v1/stream") as ws:
-        assert _closed(ws)["code"] == 1008
-    with closed_reads.websocket_connect("/v1/stream?token=nope") as ws:
-        assert _closed(ws)["code"] == 1008
-    _vid, auth = register(closed_reads)
-    with closed_reads.websocket_connect("/v1/stream", headers=auth) as ws:
-        assert _receive(ws)["type"] == "snapshot"
-    with closed_reads.websocket_connect(f"/v1/stream?token={ADMIN}") as ws:
+def test_with_open_reads_the_dashboard_stream_needs_no_token(open_reads: TestClient) -> None:
+    with open_reads.websocket_connect("/v1/stream") as ws:
         assert _receive(ws)["type"] == "snapshot"

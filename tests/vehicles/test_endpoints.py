@@ -9,7 +9,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, select, text
 
 from app.models import Vehicle
-from tests.conftest import ADMIN, register
+from tests.conftest import ADMIN, VIEW, register
 
 
 def _stored(database_url: str) -> list[dict[str, object]]:
@@ -56,7 +56,7 @@ def test_only_the_admin_registers(client: TestClient, headers: dict[str, str]) -
 def test_a_vehicle_token_does_not_register_vehicles(client: TestClient) -> None:
     vid, auth = register(client)
     r = client.post("/v1/vehicles", json={"name": "x"}, headers=auth)
-    assert r.status_code == 401
+    assert r.status_code == 403 and r.json()["error"] == "forbidden"
     assert [v["id"] for v in client.get("/v1/vehicles").json()] == [vid]
 
 
@@ -84,7 +84,11 @@ def test_the_token_authenticates_its_own_vehicle_only(
     assert other.status_code == 403 and other.json()["error"] == "forbidden"
     missing = client.get("/v1/vehicles/vnope/assignment", headers=admin)
     assert missing.status_code == 404 and missing.json()["field"] == "vehicle_id"
-    assert client.get(f"/v1/vehicles/{a}/assignment").status_code == 401
+    assert client.get(f"/v1/vehicles/{a}/assignment", headers=admin).status_code == 403
+    assert client.get(f"/v1/vehicles/{a}/assignment", headers=VIEW).status_code == 403
+    assert (
+        client.get(f"/v1/vehicles/{a}/assignment", headers={"Authorization": ""}).status_code == 401
+    )
     wrong = client.get(f"/v1/vehicles/{a}/assignment", headers={"Authorization": "Bearer x"})
     assert wrong.status_code == 401
 

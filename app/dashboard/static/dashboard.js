@@ -4,7 +4,11 @@
 // attributes of those elements.  Updates come from the /v1/stream WebSocket (a snapshot, then
 // one message per revision); while it is down the page polls the REST reads and reconnects with
 // backoff.  The fleet's orders and the hails served come from /v1/dashboard/*.
-// A `?token=...` in the page's URL is sent with every request (for services with open reads off).
+// Reads need a token unless the service opens them: the page takes it from the URL's fragment
+// (`/dashboard#token=...`, which browsers never send to a server), keeps it in this tab's
+// sessionStorage and takes it out of the address bar at once, so it stays out of the history,
+// of bookmarks and of referrers.  It goes out as `Authorization: Bearer` on REST reads and as
+// the WebSocket subprotocol pair ["hailfleet.bearer", token] on the stream.
 
 const POLL_MS = 2000;
 const FLEET_MIN_MS = 400;
@@ -21,7 +25,26 @@ const PALETTE = [
 ];
 const SVG_NS = "http://www.w3.org/2000/svg";
 
-const token = new URLSearchParams(location.search).get("token");
+const TOKEN_KEY = "hailfleet.token";
+const BEARER_PROTOCOL = "hailfleet.bearer";
+const token = takeToken();
+
+function takeToken() {
+  const fragment = new URLSearchParams(location.hash.slice(1));
+  const query = new URLSearchParams(location.search);
+  const given = fragment.get("token") || query.get("token");
+  if (given) {
+    sessionStorage.setItem(TOKEN_KEY, given);
+    fragment.delete("token");
+    query.delete("token");
+    const search = query.toString();
+    const hash = fragment.toString();
+    history.replaceState(
+      null, "", location.pathname + (search ? `?${search}` : "") + (hash ? `#${hash}` : ""),
+    );
+  }
+  return sessionStorage.getItem(TOKEN_KEY);
+}
 const $ = (id) => document.getElementById(id);
 
 const state = {
@@ -102,7 +125,8 @@ function throttled(fn, minMs) {
 
 function reportError(err) {
   // Network trouble shows in the status badge; log the rest as a warning, not an error.
-  if (err && err.status === 401) setStatus("refused", "token required (add ?token=…)");
+  if (err && err.status === 401) setStatus("refused", "token required (open the URL with #token=…)");
+  else if (err && err.status === 403) setStatus("refused", "this token may not read");
   console.warn("dashboard:", err && err.message ? err.message : err);
 }
 
@@ -120,7 +144,6 @@ const conn = { ws: null, backoff: RECONNECT_MIN_MS, pollTimer: null, reconnectTi
 function streamUrl() {
   const url = new URL("/v1/stream", location.href);
   url.protocol = location.protocol === "https:" ? "wss:" : "ws:";
-  if (token) url.searchParams.set("token", token);
   return url.toString();
 }
 
@@ -128,7 +151,7 @@ function connect() {
   conn.reconnectTimer = null;
   let ws;
   try {
-    ws = new WebSocket(streamUrl());
+    ws = token ? new WebSocket(streamUrl(), [BEARER_PROTOCOL, token]) : new WebSocket(streamUrl());
   } catch (err) {
     reportError(err);
     scheduleReconnect();
@@ -149,7 +172,10 @@ function connect() {
   };
   ws.onclose = (event) => {
     conn.ws = null;
-    if (event.code === 1008) setStatus("refused", `stream refused: ${event.reason || "token"}`);
+    // 4401 no or unknown token, 4403 not allowed: the REST status plus 4000.
+    if (event.code === 4401 || event.code === 4403) {
+      setStatus("refused", `stream refused: ${event.reason || "token"}`);
+    }
     else setStatus("polling", "connection lost · polling");
     startPolling();
     scheduleReconnect();

@@ -190,8 +190,9 @@ def test_horizons_plan_after_the_clock_moves_and_cost_the_plan() -> None:
         expected.append(float(sum((c - fixed.get(n, 0)) ** 2 for n, c in counts.items())))
     assert result.horizon_costs == pytest.approx(expected)
     assert result.max_cost == max(expected)
-    clock_batches = [b for vid, b in transport.batches if "status" not in b]
-    assert [b["event_time"] for b in clock_batches] == [300.0 * h for h in range(1, 12)]
+    # Vehicles 0 and 1 at each horizon start: the clock is the second-latest event time.
+    clock_batches = [(vid, b["event_time"]) for vid, b in transport.batches if "status" not in b]
+    assert clock_batches == [(v, 300.0 * h) for h in range(1, 12) for v in transport.ids[:2]]
 
 
 def test_true_customer_counts() -> None:
