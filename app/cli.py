@@ -42,7 +42,11 @@ def _forecast(args: argparse.Namespace) -> int:
 
 
 def _network_check(args: argparse.Namespace) -> int:
-    net = Network.from_dict(json.loads(Path(args.file).read_text()))
+    try:
+        data = json.loads(Path(args.file).read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{args.file}: not JSON: {exc}") from None
+    net = Network.from_dict(data)
     print(
         f"{args.file}: {net.n_nodes} nodes, {net.n_links} links "
         f"({int(net.link_is_street.sum())} street), {net.routes.shape[0]} candidate routes "
@@ -140,6 +144,18 @@ def _serve(args: argparse.Namespace) -> int:
     from app.settings import Settings
 
     settings = Settings()
+    if args.workers > 1:
+        if settings.database_url.startswith("sqlite"):
+            raise ValueError(
+                "--workers: SQLite has one writer, so several workers only queue behind it; "
+                "serve one worker, or set HAILFLEET_DATABASE_URL to PostgreSQL"
+            )
+        if "admin_token" not in settings.model_fields_set:
+            raise ValueError(
+                "--workers: each worker would make up an admin token of its own; "
+                "set HAILFLEET_ADMIN_TOKEN, shared by all of them"
+            )
+    _check_port_free(args.host, args.port)
     configure_logging(settings.log_level)
     if args.workers > 1:
         uvicorn.run(
@@ -160,6 +176,26 @@ def _serve(args: argparse.Namespace) -> int:
             access_log=False,
         )
     return 0
+
+
+def _check_port_free(host: str, port: int) -> None:
+    """Refuse a port another process listens on, before anything (the database) is touched."""
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise ValueError(f"--host: cannot resolve {host!r}: {exc.strerror}") from None
+    family, kind, proto, _name, address = infos[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            raise ValueError(
+                f"--port: {host}:{port} is taken ({exc.strerror}; another hailfleet serve?): "
+                "stop it, or choose another --port"
+            ) from None
 
 
 def _db(args: argparse.Namespace) -> int:
@@ -209,6 +245,11 @@ def _openapi(args: argparse.Namespace) -> int:
     from app.openapi_spec import openapi_text
 
     text = openapi_text()
+    if args.output != "-" and not Path(args.output).parent.is_dir():
+        raise ValueError(
+            f"-o: {Path(args.output).parent}/ does not exist (run from the repository root to "
+            "update the committed document, or give -o FILE, - for standard output)"
+        )
     if args.output == "-":
         sys.stdout.write(text)
     else:
@@ -218,6 +259,7 @@ def _openapi(args: argparse.Namespace) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hailfleet", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     serve = sub.add_parser("serve", help="run the dispatcher service")
@@ -279,6 +321,15 @@ def _parser() -> argparse.ArgumentParser:
     osm.add_argument("-o", "--output", default="-", help="file, or - for stdout")
     osm.set_defaults(func=_network_import_osm)
     return parser
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("hailfleet")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown"
 
 
 def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:

@@ -11,6 +11,7 @@ import os
 import secrets
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -37,6 +38,17 @@ def _wait_healthy(url: str, proc: subprocess.Popen[bytes], timeout_s: float) -> 
             pass
         time.sleep(0.2)
     raise RuntimeError(f"hailfleet serve did not answer on {url} within {timeout_s:.0f} s")
+
+
+def _refuse_taken_port(port: int) -> None:
+    """A port something already answers on would make the demo talk to that server."""
+    with socket.socket() as probe:
+        probe.settimeout(0.5)
+        if probe.connect_ex(("127.0.0.1", port)) == 0:
+            raise ValueError(
+                f"--port: 127.0.0.1:{port} is taken (another hailfleet serve or demo?): "
+                "stop it, or choose another --port"
+            )
 
 
 def demo(
@@ -70,6 +82,7 @@ def demo(
         Eta, the prior and the sensors, for the service (as ``HAILFLEET_*`` variables) and
         the fleet alike; by default the service's own defaults and the paper's sensors.
     """
+    _refuse_taken_port(port)
     work = Path(directory)
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -53,3 +54,89 @@ def test_network_check_names_the_bad_item(
     path.write_text(json.dumps({"nodes": nodes, "links": links}))
     assert cli.main(["network", "check", str(path)]) == 2
     assert "zz" in capsys.readouterr().err
+
+
+# -- serve: refused before anything is touched ------------------------------------------------
+
+
+def _serve_env(monkeypatch: pytest.MonkeyPatch, url: str, admin: str | None) -> None:
+    monkeypatch.setenv("HAILFLEET_DATABASE_URL", url)
+    if admin is None:
+        monkeypatch.delenv("HAILFLEET_ADMIN_TOKEN", raising=False)
+    else:
+        monkeypatch.setenv("HAILFLEET_ADMIN_TOKEN", admin)
+
+
+def test_several_workers_on_sqlite_are_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = tmp_path / "hailfleet.db"
+    _serve_env(monkeypatch, f"sqlite:///{db}", "shared")
+    assert cli.main(["serve", "--workers", "2", "--port", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "SQLite has one writer" in err
+    assert not db.exists()
+
+
+def test_several_workers_need_a_shared_admin_token(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _serve_env(monkeypatch, "postgresql+psycopg://nobody@127.0.0.1:1/none", None)
+    assert cli.main(["serve", "--workers", "2", "--port", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "HAILFLEET_ADMIN_TOKEN" in err
+
+
+def test_a_taken_port_is_refused_before_the_database_is_made(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = tmp_path / "hailfleet.db"
+    _serve_env(monkeypatch, f"sqlite:///{db}", None)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert cli.main(["serve", "--port", str(port)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"127.0.0.1:{port} is taken" in err
+    assert not db.exists()
+
+
+def test_a_malformed_network_file_is_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "net.json"
+    bad.write_text("{nodes: [")
+    assert cli.main(["network", "check", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{bad}: not JSON" in err
+
+
+def test_the_version_is_printed(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as done:
+        cli.main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.startswith("hailfleet 0.")
+
+
+def test_openapi_outside_the_repository_says_what_to_do(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["openapi"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "-o FILE" in err
+
+
+def test_the_demo_refuses_a_taken_port_before_it_starts_anything(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        assert sim_cli.main(["demo", "--port", str(port), "--once"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"127.0.0.1:{port} is taken" in err
+    assert not (tmp_path / ".demo").exists()
