@@ -19,9 +19,11 @@ WORKDIR /app
 
 # Dependencies first, from pyproject.toml alone, so that a code change does not reinstall them
 # (every dependency ships manylinux wheels: no compiler is needed).
+# The image serves SQLite and PostgreSQL alike: the runtime dependencies and the postgres extra.
 COPY pyproject.toml README.md ./
 RUN python -c "import subprocess, sys, tomllib; \
-deps = tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']; \
+project = tomllib.load(open('pyproject.toml', 'rb'))['project']; \
+deps = project['dependencies'] + project['optional-dependencies']['postgres']; \
 subprocess.check_call([sys.executable, '-m', 'pip', 'install', *deps])"
 
 # The package itself (installs the `hailfleet` command); the source is removed afterwards so

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import secrets
 from typing import Literal
 
@@ -117,4 +118,9 @@ class Settings(BaseSettings):
     def _known_backend(cls, value: str) -> str:
         if not value.startswith(("sqlite", "postgresql")):
             raise ValueError("database_url must be an sqlite:// or postgresql+psycopg:// URL")
+        if value.startswith("postgresql") and importlib.util.find_spec("psycopg") is None:
+            raise ValueError(
+                "database_url: PostgreSQL needs the psycopg driver "
+                "(pip install 'hailfleet[postgres]')"
+            )
         return value
