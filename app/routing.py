@@ -31,7 +31,7 @@ from starlette.exceptions import HTTPException
 from starlette.requests import ClientDisconnect, Request
 from starlette.responses import Response
 
-__all__ = ["DirectRoute", "JsonRoute", "refuse_loose_json"]
+__all__ = ["DirectRoute", "JsonRoute", "refuse_loose_json", "refuse_non_json"]
 
 Binder = Callable[[Request], Awaitable[Any]]
 _UNPARSABLE = "There was an error parsing the body"  # FastAPI's 400 detail
@@ -118,6 +118,8 @@ def _json_body(model: type[BaseModel]) -> Binder:
     async def bind(request: Request) -> BaseModel:
         body = await _body(request)
         content_type = request.headers.get("content-type")
+        if body:
+            refuse_non_json(content_type)
         if body and _is_json(content_type):
             refuse_loose_json(body)
             try:
@@ -195,13 +197,34 @@ class JsonRoute(APIRoute):
             return handler
 
         async def strict(request: Request) -> Response:
-            if _is_json(request.headers.get("content-type")):
-                body = await _body(request)  # Starlette keeps it for FastAPI's own read
-                if body:
-                    refuse_loose_json(body)
+            body = await _body(request)  # Starlette keeps it for FastAPI's own read
+            if body:
+                refuse_non_json(request.headers.get("content-type"))
+                refuse_loose_json(body)
             return await handler(request)
 
         return strict
+
+
+def refuse_non_json(content_type: str | None) -> None:
+    """Refuse a body whose ``Content-Type`` is not JSON, saying so (422, field ``body``).
+
+    Without it FastAPI validates the raw bytes, and the message ("Input should be a valid
+    dictionary") does not mention the header.
+
+    >>> refuse_non_json("application/json; charset=utf-8")
+    >>> try:
+    ...     refuse_non_json(None)
+    ... except RequestValidationError as error:
+    ...     print(error.errors()[0]["msg"])
+    send the body as JSON, with Content-Type: application/json (got none)
+    """
+    if _is_json(content_type):
+        return
+    got = "none" if not content_type else repr(content_type)
+    msg = f"send the body as JSON, with Content-Type: application/json (got {got})"
+    error = {"type": "content_type", "loc": ("body",), "msg": msg, "input": None}
+    raise RequestValidationError([error], body=None)
 
 
 class _Pairs(list[tuple[str, Any]]):

@@ -238,3 +238,14 @@ def test_strict_json_refuses_a_repeated_key_naming_it_on_both_routes() -> None:
 def test_what_is_not_json_is_left_to_the_parser() -> None:
     for body in (b"{bad", b"\xc9\x16", b"[" * 5000, b""):
         refuse_loose_json(body)
+
+
+@pytest.mark.parametrize("content_type", [None, "text/plain", "application/x-www-form-urlencoded"])
+def test_a_body_that_is_not_sent_as_json_is_refused_naming_the_header(
+    content_type: str | None,
+) -> None:
+    body = json.dumps({"seq": 1, "event_time": 2.0}).encode()
+    for client in (PLAIN, DIRECT):
+        status, out = _ask(client, body, content_type, None)
+        assert status == 422
+        assert out["field"] == "body" and "Content-Type: application/json" in out["message"]
