@@ -5,9 +5,11 @@ when the path operation returns, else rolled back), :data:`ReadStoreDep` its rea
 services are handed the store and never commit.  Authentication (:data:`AdminDep`,
 :data:`ReaderDep`, :data:`VehicleIdDep`) asks :func:`app.auth.refusal` and reads, when it must,
 in a short read transaction of its own, before the operation's.  :data:`CurrentDep` brings the
-plan and assignments up to date (:meth:`app.dispatching.service.Dispatcher.refresh`, which
-opens its own transactions); declare it before the operation's store, whose transaction then
-begins after it and sees what it wrote.
+plan and assignments up to date: a read finds them so most of the time
+(:meth:`app.dispatching.service.Dispatcher.fresh`, no turn at the write gate), else
+:meth:`~app.dispatching.service.Dispatcher.refresh` makes them so under a turn (it opens its
+own transactions); declare it before the operation's store, whose transaction then begins
+after it and sees what it wrote.
 
 An operation that may write (or plan and assign, which writes) takes a turn at the runtime's
 write gate with :data:`WriteGateDep` before anything of it runs in the thread pool and keeps
@@ -25,6 +27,7 @@ from typing import Annotated, TypeVar
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from starlette.concurrency import run_in_threadpool
 
 from app.auth import Access
 from app.dispatching.service import Current, Dispatcher
@@ -149,14 +152,28 @@ def require_reader(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
 ReaderDep = Annotated[None, Depends(require_reader)]
 
 
-def current(runtime: RuntimeDep, _turn: WriteGateDep) -> Current:
+async def _brought_up_to_date(request: Request, runtime: Runtime, *, assign: bool) -> Current:
+    """What :meth:`Dispatcher.fresh` finds without a turn at the write gate, else what
+    :meth:`Dispatcher.refresh` makes under one (held only while it runs: it commits its own
+    transactions, and what the operation reads afterwards is read-only)."""
+    dispatcher = Dispatcher(runtime)
+    found = await run_in_threadpool(dispatcher.fresh, assign=assign)
+    if found is not None:
+        return found
+    if request.scope.get(_TURN):  # the operation holds a turn already
+        return await run_in_threadpool(dispatcher.refresh, assign=assign)
+    async with runtime.write_gate.turn():
+        return await run_in_threadpool(dispatcher.refresh, assign=assign)
+
+
+async def current(request: Request, runtime: RuntimeDep) -> Current:
     """The plan and the assignments brought up to date (they may be computed and stored)."""
-    return Dispatcher(runtime).refresh()
+    return await _brought_up_to_date(request, runtime, assign=True)
 
 
-def current_plan(runtime: RuntimeDep, _turn: WriteGateDep) -> Current:
+async def current_plan(request: Request, runtime: RuntimeDep) -> Current:
     """The horizon's plan, computed if nobody has (assignments as they are)."""
-    return Dispatcher(runtime).refresh(assign=False)
+    return await _brought_up_to_date(request, runtime, assign=False)
 
 
 CurrentDep = Annotated[Current, Depends(current)]

@@ -13,7 +13,6 @@ from app.deps import (
     ReadStoreDep,
     RuntimeDep,
     VehicleIdDep,
-    WriteGateDep,
 )
 from app.dispatching import counters
 from app.dispatching.schemas import (
@@ -29,8 +28,9 @@ from app.errors import Forbidden, NotFound, Unauthorized, Unavailable, responses
 
 router = APIRouter(prefix="/v1", tags=["dispatch"])
 
-# The reads that plan declare their turn, then authentication, then CurrentDep or PlanDep,
-# and their store last: its transaction begins after the plan was brought up to date.
+# The reads that plan declare authentication, then CurrentDep or PlanDep (which take a turn at
+# the write gate only when something must be brought up to date), and their store last: its
+# transaction begins after that.
 
 
 @router.get(
@@ -39,7 +39,6 @@ router = APIRouter(prefix="/v1", tags=["dispatch"])
     responses=responses(Unauthorized, Forbidden, NotFound, Unavailable),
 )
 def read_assignment(
-    _turn: WriteGateDep,
     vehicle_id: VehicleIdDep,
     current: CurrentDep,
     store: ReadStoreDep,
@@ -51,7 +50,6 @@ def read_assignment(
 
 @router.get("/plan", response_model=PlanPublic, responses=responses(Unauthorized, Unavailable))
 def read_plan(
-    _turn: WriteGateDep,
     _reader: ReaderDep,
     current: PlanDep,
     store: ReadStoreDep,

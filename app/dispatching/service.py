@@ -496,6 +496,26 @@ class Dispatcher:
         elif (old.horizon, old.kind, old.node_index, old.route) != (horizon, kind, node, route):
             store.put_order(OrderRow(vehicle_id, horizon, kind, node, route, old.version + 1))
 
+    def fresh(self, *, assign: bool = True) -> Current | None:
+        """The current plan (and, with `assign`, assignments) if nothing needs bringing up to
+        date, else ``None``: one read transaction, no write.
+
+        Most reads find it so (the plan is made once a horizon, and assignments change only
+        when the fleet did); they need no turn at the write gate.  ``None`` calls for
+        :meth:`refresh`.
+        """
+        with self.stores.read() as store:
+            network_id, net = store.current_network()
+            horizon = self.current_horizon(store)
+            plan = store.plan(network_id, horizon)
+            if plan is None or plan.status != "done":
+                return None
+            if replan_due(plan.n_vehicles, store.placed_count()):
+                return None
+            if assign and _stale(store.state(), horizon):
+                return None
+            return Current(plan, network_id, net, horizon)
+
     def refresh(self, *, assign: bool = True) -> Current:
         """Make the plan and the stored assignments current, in transactions of its own.
 
