@@ -3,14 +3,25 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+RUNTIME := $(VENV)/.runtime
 
 .PHONY: test lint typecheck pytest demo serve bench bench-ingest bench-sim clean
 
 $(STAMP): pyproject.toml
+	@echo "make: installing hailfleet and its development tools into $(VENV) (first run: a minute or two)"
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
-	touch $(STAMP)
+	touch $(STAMP) $(RUNTIME)
+
+# What `make demo` needs: the service and the simulated fleet, none of the development tools
+# (a development install satisfies it too).
+$(RUNTIME): pyproject.toml
+	@echo "make: installing hailfleet into $(VENV) (first run: about a minute)"
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e .
+	touch $(RUNTIME)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -26,10 +37,10 @@ pytest: $(STAMP)
 test: lint typecheck pytest
 
 # The service on its SQLite default, a simulated fleet at 10x real time, the dashboard's URL.
-demo: $(STAMP)
+demo: $(RUNTIME)
 	$(BIN)/hailfleet-sim demo
 
-serve: $(STAMP)
+serve: $(RUNTIME)
 	$(BIN)/hailfleet serve
 
 bench: $(STAMP)
