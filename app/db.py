@@ -39,11 +39,18 @@ def create_db_engine(url: str, *, writer: bool = True) -> Engine:
     # (In-memory databases keep SQLAlchemy's own single-connection pools.)
     database = make_url(url).database or ":memory:"
     in_memory = database == ":memory:" or "mode=memory" in url
-    pool: dict[str, Any] = (
-        {"pool_size": 1, "max_overflow": 0, "pool_timeout": POOL_TIMEOUT_S}
-        if writer and not in_memory
-        else {}
-    )
+    # A reader engine never makes a thread wait for a connection: a request that holds one
+    # gives it back in its dependency's teardown, which itself needs a worker thread; with a
+    # bounded pool, 40 worker threads all waiting for connections held by requests waiting
+    # for a thread stalled the service for good (1,000 shuttles on SQLite).  Read connections
+    # to a WAL database are cheap; past `pool_size` they are closed when given back.
+    pool: dict[str, Any]
+    if in_memory:
+        pool = {}
+    elif writer:
+        pool = {"pool_size": 1, "max_overflow": 0, "pool_timeout": POOL_TIMEOUT_S}
+    else:
+        pool = {"pool_size": 16, "max_overflow": -1}
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, **pool)
 
     @event.listens_for(engine, "connect")
