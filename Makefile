@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 RUNTIME := $(VENV)/.runtime
 
-.PHONY: test lint typecheck pytest demo serve bench bench-ingest bench-sim clean
+.PHONY: test lint typecheck pytest demo serve bench bench-ingest bench-sim bench-load clean
 
 $(STAMP): pyproject.toml
 	@echo "make: installing hailfleet and its development tools into $(VENV) (first run: a minute or two)"
@@ -53,6 +53,11 @@ bench-ingest: $(STAMP)
 # The simulated fleet: in process, experiment paper (extrapolated), over HTTP; exits 1 on a miss.
 bench-sim: $(STAMP)
 	$(BIN)/python bench/sim.py
+
+# 200 load-tool shuttles for 60 s: one server on SQLite, two replicas on a fresh PostgreSQL
+# database; prints the figures and the p99 targets, exits 0 whatever they are.
+bench-load: $(STAMP)
+	$(BIN)/python bench/load.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis

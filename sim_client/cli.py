@@ -38,7 +38,7 @@ def _load(args: argparse.Namespace) -> int:
     if not token:
         raise ValueError("--admin-token (or HAILFLEET_ADMIN_TOKEN) is required to register")
     summary = run_load(
-        args.url,
+        args.url or ["http://127.0.0.1:8000"],
         vehicles=args.vehicles,
         duration_s=args.duration,
         admin_token=token,
@@ -48,8 +48,11 @@ def _load(args: argparse.Namespace) -> int:
         max_requests=args.max_requests,
         timeout=args.timeout,
         connections=args.connections,
+        server_pids=args.server_pid or (),
     )
     print(summary.format())
+    if args.json:
+        summary.write_json(args.json)
     return 1 if summary.error_count else 0
 
 
@@ -105,7 +108,13 @@ def _parser() -> argparse.ArgumentParser:
         "load",
         help="many shuttles at once against a loopback service (exit 1 if any request failed)",
     )
-    load.add_argument("--url", default="http://127.0.0.1:8000", help="loopback hosts only")
+    load.add_argument(
+        "--url",
+        action="append",
+        default=None,
+        help="loopback hosts only; repeat for replicas, shuttle i uses the (i mod n)th "
+        "(default: http://127.0.0.1:8000)",
+    )
     load.add_argument("--vehicles", type=int, default=200)
     load.add_argument("--duration", type=float, default=120.0, help="seconds of wall time")
     load.add_argument("--admin-token", default=None, help="default: $HAILFLEET_ADMIN_TOKEN")
@@ -113,11 +122,19 @@ def _parser() -> argparse.ArgumentParser:
     load.add_argument(
         "--fetch-rate", type=float, default=0.5, help="assignment reads/s per vehicle"
     )
-    load.add_argument("--max-requests", type=int, default=100_000)
+    load.add_argument("--max-requests", type=int, default=1_000_000)
     load.add_argument("--timeout", type=float, default=30.0, help="seconds per request")
     load.add_argument(
         "--connections", type=int, default=None, help="cap on connections (default: one a vehicle)"
     )
+    load.add_argument(
+        "--server-pid",
+        type=int,
+        action="append",
+        default=None,
+        help="a server process on this machine (repeatable): its CPU time and its children's",
+    )
+    load.add_argument("--json", default=None, metavar="PATH", help="also write the figures")
     load.add_argument("--seed", type=int, default=0)
     load.set_defaults(func=_load)
 
