@@ -7,9 +7,10 @@ services are handed the store and never commit.  Authentication (:data:`AdminDep
 in a short read transaction of its own, before the operation's.  :data:`CurrentDep` brings the
 plan and assignments up to date: a read finds them so most of the time
 (:meth:`app.dispatching.service.Dispatcher.fresh`, no turn at the write gate), else
-:meth:`~app.dispatching.service.Dispatcher.refresh` makes them so under a turn (it opens its
-own transactions); declare it before the operation's store, whose transaction then begins
-after it and sees what it wrote.
+:meth:`~app.dispatching.service.Dispatcher.try_refresh` makes them so under a turn (it opens
+its own transactions), and while another worker computes the horizon's plan it waits for it
+without one; declare it before the operation's store, whose transaction then begins after it
+and sees what it wrote.
 
 An operation that may write (or plan and assign, which writes) takes a turn at the runtime's
 write gate with :data:`WriteGateDep` before anything of it runs in the thread pool and keeps
@@ -154,16 +155,29 @@ ReaderDep = Annotated[None, Depends(require_reader)]
 
 async def _brought_up_to_date(request: Request, runtime: Runtime, *, assign: bool) -> Current:
     """What :meth:`Dispatcher.fresh` finds without a turn at the write gate, else what
-    :meth:`Dispatcher.refresh` makes under one (held only while it runs: it commits its own
-    transactions, and what the operation reads afterwards is read-only)."""
+    :meth:`Dispatcher.try_refresh` makes under one (held only while it runs: it commits its
+    own transactions, and what the operation reads afterwards is read-only).
+
+    While another worker (a request, a replica) computes the horizon's plan, ``try_refresh``
+    returns None and the plan is waited for (:meth:`Dispatcher.wait_for_plan`) *without* a
+    turn: waiting only reads, and on SQLite, whose gate has one slot, every batch of the
+    process would otherwise queue behind this read for as long as the plan takes (or, before
+    a dead claimer is found gone, longer).  The turn is taken again, queueing like any
+    request, to write the assignments or compute the plan.  An operation that declared its
+    own turn (none does) keeps it throughout, and waits under it.
+    """
     dispatcher = Dispatcher(runtime)
     found = await run_in_threadpool(dispatcher.fresh, assign=assign)
     if found is not None:
         return found
     if request.scope.get(_TURN):  # the operation holds a turn already
         return await run_in_threadpool(dispatcher.refresh, assign=assign)
-    async with runtime.write_gate.turn():
-        return await run_in_threadpool(dispatcher.refresh, assign=assign)
+    while True:
+        async with runtime.write_gate.turn():
+            made = await run_in_threadpool(dispatcher.try_refresh, assign=assign)
+        if made is not None:
+            return made
+        await run_in_threadpool(dispatcher.wait_for_plan)
 
 
 async def current(request: Request, runtime: RuntimeDep) -> Current:

@@ -36,7 +36,12 @@ log = logging.getLogger("hailfleet")
 
 
 def _load_default_network(runtime: Runtime) -> None:
+    """Load the default network into a database that has none, once however many replicas
+    start together."""
     with runtime.stores.write() as store:
+        # Locked (the state row on PostgreSQL; SQLite's write transactions are exclusive): a
+        # replica starting at the same time waits, then finds the network loaded.
+        store.state(for_update=True)
         if not store.has_network():
             data = paper_campus_network_data(runtime.settings.network_seed)
             load_network(store, runtime.settings, {**data, "name": "paper-campus"})

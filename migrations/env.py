@@ -1,4 +1,9 @@
-"""Alembic environment: the URL comes from the caller (``app.migrate``) or alembic.ini."""
+"""Alembic environment: the connection comes from the caller (``app.migrate``), or the URL
+from alembic.ini.
+
+``app.migrate`` hands over a connection already in a transaction that holds the migration
+lock: Alembic then runs every migration in it and leaves the commit to the caller.
+"""
 
 from __future__ import annotations
 
@@ -28,7 +33,7 @@ def run_migrations_online() -> None:
         context.configure(
             connection=connectable, target_metadata=target_metadata, render_as_batch=True
         )
-        with context.begin_transaction():
+        with context.begin_transaction():  # none of its own inside the caller's
             context.run_migrations()
         return
     engine = engine_from_config(

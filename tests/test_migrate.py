@@ -1,10 +1,12 @@
 """Migrations: an empty database goes to head, back to base, and to head again; on SQLite and
-PostgreSQL; each migration goes down and up again (existing rows kept); and the migrated schema
-is exactly the ORM's."""
+PostgreSQL; each migration goes down and up again (existing rows kept); the migrated schema is
+exactly the ORM's; and upgrades that run at the same time take turns under the migration
+lock."""
 
 from __future__ import annotations
 
 import os
+import threading
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,7 +22,7 @@ from app.models import Base, ServiceState
 from tests.conftest import PG_ENV, _admin_exec
 
 TABLES = set(Base.metadata.tables)
-HEAD = "0005"
+HEAD = "0006"
 
 
 @pytest.fixture(params=["sqlite", "postgres"])
@@ -197,5 +199,66 @@ def test_the_fifth_migration_starts_the_clock_s_quorum_at_the_clock_and_goes_bac
     engine.dispose()
     assert not columns & {"clock_lead_vehicle", "clock_lead", "clock_second"} and kept == 1234.5
     migrate.upgrade(empty_url)
+    assert _version(empty_url) == HEAD
+    assert _schema_differences(empty_url) == []
+
+
+def test_the_sixth_migration_gives_existing_claims_no_owner_and_goes_back(
+    empty_url: str,
+) -> None:
+    migrate.upgrade(empty_url, "0005")
+    engine = create_engine(empty_url)
+    with engine.begin() as conn:
+        conn.execute(
+            text(
+                "INSERT INTO networks (id, name, data, n_nodes, n_links, current) "
+                "VALUES (1, 'n', '{}', 2, 0, true)"
+            )
+        )
+        conn.execute(
+            text(
+                "INSERT INTO plans (network_id, horizon, status, planner, vehicles, objective, "
+                "expected, compute_ms, n_vehicles, claimed_at) "
+                "VALUES (1, 7, 'computing', 'served', '[]', 0, '[]', 0, 0, 1234.5)"
+            )
+        )
+    migrate.upgrade(empty_url)
+    assert _version(empty_url) == HEAD
+    query = text("SELECT horizon, status, claimed_at, claimed_by FROM plans")
+    with engine.connect() as conn:
+        # Claimed by a version that took no lock: no owner, so the wall-clock timeout applies.
+        assert [tuple(r) for r in conn.execute(query)] == [(7, "computing", 1234.5, None)]
+    migrate.downgrade(empty_url, "0005")
+    assert _version(empty_url) == "0005"
+    with engine.connect() as conn:
+        columns = {c["name"] for c in inspect(conn).get_columns("plans")}
+        kept = conn.execute(text("SELECT horizon, claimed_at FROM plans")).all()
+    engine.dispose()
+    assert "claimed_by" not in columns and [tuple(r) for r in kept] == [(7, 1234.5)]
+    migrate.upgrade(empty_url)
+    assert _version(empty_url) == HEAD
+    assert _schema_differences(empty_url) == []
+
+
+def test_upgrades_at_the_same_time_take_turns(empty_url: str) -> None:
+    """Four upgrades of an empty database released together: each waits for the migration
+    lock, the first migrates, the others find the database at head."""
+    barrier = threading.Barrier(4)
+    errors: list[BaseException] = []
+
+    def upgrade() -> None:
+        barrier.wait(30.0)
+        try:
+            migrate.upgrade(empty_url)
+        except BaseException as error:
+            errors.append(error)
+
+    threads = [threading.Thread(target=upgrade) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60.0)
+    assert not any(t.is_alive() for t in threads)
+    assert errors == []
     assert _version(empty_url) == HEAD
     assert _schema_differences(empty_url) == []

@@ -5,16 +5,26 @@ within a horizon, assignments are recomputed whenever the fleet changes (a vehic
 serve, becomes free, moves), refilling vacated slots.
 
 Every method of :class:`Dispatcher` works in the store it is given, whose transaction the
-caller owns, except one: :meth:`Dispatcher.refresh` brings the plan and the assignments up to
-date in short transactions of its own.  A plan row is first *claimed* (its unique key makes
-the claim atomic) and the claim committed, so that two workers never compute the same horizon;
-the computation and the assignments follow in transactions of their own.  Callers refresh
-first, then read the answer in their own transaction.
+caller owns, except two: :meth:`Dispatcher.refresh` (and :meth:`Dispatcher.try_refresh`)
+brings the plan and the assignments up to date in short transactions of its own.  A plan row
+is first *claimed* (its unique key makes the claim atomic) and the claim committed, so that
+two workers never compute the same horizon; the computation and the assignments follow in
+transactions of their own.  Callers refresh first, then read the answer in their own
+transaction.
+
+The worker that claims holds the plan's lock (:meth:`app.store.Stores.plan_lock`) from before
+the claim until the plan is done or given up, and the lock dies with it: a plan left
+"computing" whose lock is free was claimed by a worker that died, and is taken over at once.
+Workers that find the lock held wait for the plan, reading only
+(:meth:`Dispatcher.wait_for_plan`).
 """
 
 from __future__ import annotations
 
+import logging
 import math
+import os
+import socket
 import time
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
@@ -73,8 +83,35 @@ __all__ = [
     "replan_due",
 ]
 
-# A claim older than this (wall-clock seconds) is taken to be a dead worker's.
+log = logging.getLogger("hailfleet")
+
+# A claim without an owner (made by a version before migration 0006, which took no plan lock)
+# older than this (wall-clock seconds) is taken to be a dead worker's; a plan takes well under a
+# second.
 _TAKEOVER_S = 10.0
+# While another worker computes a plan: how often the plan is read, and its lock tried.
+_POLL_S = 0.01
+_PROBE_S = 0.1
+
+
+def _owner() -> str:
+    """Who claims: this process, ``host:pid`` (asked at each claim: a forked child is another)."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _abandoned(plan: PlanRow, now: float) -> bool:
+    """Whether a "computing" `plan` may be taken over by a worker holding its lock (wall-clock
+    time `now`).
+
+    Every claimer holds the lock while its claim stands, so a claim with an owner was left by a
+    worker that died.  One without was made by an earlier version, which took no lock: it is
+    taken to be a dead worker's only once it is older than ``_TAKEOVER_S``.
+    """
+    return (
+        plan.claimed_by is not None
+        or plan.claimed_at is None
+        or now - plan.claimed_at > _TAKEOVER_S
+    )
 
 
 @lru_cache(maxsize=16)
@@ -305,8 +342,9 @@ class Dispatcher:
     def current_horizon(self, store: Store) -> int:
         return math.floor(store.state().clock / self.horizon_s)
 
-    def _ensure_plan(self) -> Current:
-        """The current horizon's plan, computing it if nobody has."""
+    def _ensure_plan(self) -> Current | None:
+        """The current horizon's plan, computed here if no other worker is computing it; None
+        while one is (:meth:`wait_for_plan`, then ask again)."""
         while True:
             with self.stores.read() as store:
                 network_id, net = store.current_network()
@@ -318,36 +356,76 @@ class Dispatcher:
                     and not replan_due(plan.n_vehicles, store.placed_count())
                 ):
                     return Current(plan, network_id, net, horizon)
-            if plan is not None and plan.status == "done":
+            with self.stores.plan_lock(network_id, horizon) as held:
+                if not held:
+                    return None
+                claimed = self._claim(network_id, horizon)
+                if claimed is None:
+                    return None
+                if claimed:
+                    self._compute_claimed(network_id, net, horizon)
+            # Done, or nothing left to do (another worker finished it): read it again.
+
+    def _claim(self, network_id: int, horizon: int) -> bool | None:
+        """Claim the horizon's plan, the caller holding its lock (so no other worker is
+        computing it): True if claimed (compute it), False if there is nothing to compute, None
+        if a claim that cannot be checked stands (wait for it)."""
+        now, by = time.time(), _owner()
+        with self.stores.write() as store:
+            plan = store.plan(network_id, horizon)
+            if plan is None:
+                eta = self.ctx.settings.eta if self.planner == "chance_constrained" else None
+                return store.claim_plan(network_id, horizon, self.planner, eta, by=by, now=now)
+            if plan.status == "done":
                 # Vehicles appeared after the plan was made (e.g. the first ones to report):
                 # plan the horizon again for the larger fleet.  Vehicles coming back from
                 # serving do not count: they refill slots, as in the paper.
-                with self.stores.write() as store:
-                    reclaimed = store.reclaim_plan(plan.id, plan.n_vehicles, now=time.time())
-                if reclaimed:
-                    self._compute_claimed(network_id, net, horizon)
-                continue
-            if plan is None:
-                with self.stores.write() as store:
-                    claimed = store.claim_plan(
-                        network_id,
-                        horizon,
-                        self.planner,
-                        self.ctx.settings.eta if self.planner == "chance_constrained" else None,
-                        now=time.time(),
-                    )
-                if claimed:
-                    self._compute_claimed(network_id, net, horizon)
-                    continue
-            elif plan.claimed_at is None or time.time() - plan.claimed_at > _TAKEOVER_S:
-                # The claimer died mid-computation (a plan takes well under a second): take
-                # the claim over, unless another worker just did.
-                with self.stores.write() as store:
-                    taken = store.take_over_plan(plan.id, plan.claimed_at, now=time.time())
-                if taken:
-                    self._compute_claimed(network_id, net, horizon)
-                continue
-            time.sleep(0.01)
+                due = replan_due(plan.n_vehicles, store.placed_count())
+                return due and store.reclaim_plan(plan.id, plan.n_vehicles, by=by, now=now)
+            if not _abandoned(plan, now):
+                return None
+            # Its claimer died mid-computation: take the claim over.
+            taken = store.take_over_plan(plan.id, plan.claimed_at, by=by, now=now)
+        if taken:
+            log.warning(
+                "took over the plan of horizon %d claimed by %s, which is gone",
+                horizon,
+                plan.claimed_by or "an earlier version",
+            )
+        return taken
+
+    def wait_for_plan(self) -> None:
+        """Wait while another worker computes the current horizon's plan: until it is done,
+        or its lock is free (the plan was given up, or its claimer is gone).
+
+        It reads only, and holds the plan's lock only for an instant when it tries it: the
+        caller needs no turn at the write gate meanwhile (see :mod:`app.deps`).  Then ask
+        :meth:`try_refresh` again.
+        """
+        probed = time.monotonic()  # the caller just found the lock held
+        while True:
+            time.sleep(_POLL_S)
+            with self.stores.read() as store:
+                network_id, _net = store.current_network()
+                horizon = self.current_horizon(store)
+                plan = store.plan(network_id, horizon)
+                if (
+                    plan is not None
+                    and plan.status == "done"
+                    and not replan_due(plan.n_vehicles, store.placed_count())
+                ):
+                    return
+            if (
+                plan is not None
+                and plan.status == "computing"
+                and not _abandoned(plan, time.time())
+            ):
+                continue  # a claim that cannot be checked: wait for it or its timeout
+            if time.monotonic() - probed >= _PROBE_S:
+                with self.stores.plan_lock(network_id, horizon) as free:
+                    if free:
+                        return
+                probed = time.monotonic()
 
     def _compute_claimed(self, network_id: int, net: Network, horizon: int) -> None:
         """Compute a plan this worker has claimed; give the claim up if that fails."""
@@ -519,13 +597,34 @@ class Dispatcher:
     def refresh(self, *, assign: bool = True) -> Current:
         """Make the plan and the stored assignments current, in transactions of its own.
 
-        The one method that opens transactions (the plan claim must be committed before the
-        plan is computed, for other workers to see it): the horizon's plan is computed if
-        nobody has, and with `assign` the fleet's changes since the last assignment are
-        applied.  Read the result afterwards, in a transaction begun after this returns.
+        :meth:`try_refresh`, waiting (:meth:`wait_for_plan`) while another worker computes the
+        horizon's plan.  Read the result afterwards, in a transaction begun after this returns.
+        """
+        while (current := self.try_refresh(assign=assign)) is None:
+            self.wait_for_plan()
+        return current
+
+    def try_refresh(self, *, assign: bool = True) -> Current | None:
+        """Make the plan and the stored assignments current, unless another worker is
+        computing the horizon's plan (None: :meth:`wait_for_plan`, then try again).
+
+        It opens transactions of its own (the plan claim must be committed before the plan is
+        computed, for other workers to see it): the horizon's plan is computed if nobody has,
+        and with `assign` the fleet's changes since the last assignment are applied.  Read the
+        result afterwards, in a transaction begun after this returns.
+
+        Parameters
+        ----------
+        assign
+            Bring the assignments up to date too (else only the plan).
+
+        Returns
+        -------
+        Current or None
+            The horizon's plan, on which network; None while another worker computes it.
         """
         current = self._ensure_plan()
-        if not assign:
+        if current is None or not assign:
             return current
         net, horizon = current.net, current.horizon
         with self.stores.read() as store:

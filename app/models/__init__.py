@@ -194,9 +194,12 @@ class PlanRecord(Base):
     compute_ms: Mapped[float] = mapped_column(Float, default=0.0)
     # Vehicles with a position when the plan was made: more appearing later triggers a replan.
     n_vehicles: Mapped[int] = mapped_column(Integer, default=0)
-    # Wall-clock time (epoch s) of the claim: a claim left "computing" by a worker that died is
-    # taken over after a while.
+    # Wall-clock time (epoch s) of the claim, and who made it ("host:pid"): the worker that
+    # computes holds the plan's lock meanwhile (app.store.Stores.plan_lock), so a claim left
+    # "computing" by a worker that died is taken over at once.  Claims without an owner were
+    # made by a version that took no lock: those are taken over after a while.
     claimed_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    claimed_by: Mapped[str | None] = mapped_column(String(200), nullable=True)
 
 
 class Assignment(Base):

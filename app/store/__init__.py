@@ -100,6 +100,7 @@ class PlanRow:
     compute_ms: float
     n_vehicles: int
     claimed_at: float | None = None
+    claimed_by: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -291,17 +292,29 @@ class Store(Protocol):
     # -- plans
     def plan(self, network_id: int, horizon: int) -> PlanRow | None: ...
     def claim_plan(
-        self, network_id: int, horizon: int, planner: str, eta: float | None, *, now: float
+        self,
+        network_id: int,
+        horizon: int,
+        planner: str,
+        eta: float | None,
+        *,
+        by: str,
+        now: float,
     ) -> bool:
-        """Create the horizon's plan row as "computing", claimed at `now`; False if it exists."""
+        """Create the horizon's plan row as "computing", claimed by `by` at `now`; False if
+        it exists."""
         ...
 
-    def take_over_plan(self, plan_id: int, claimed_at: float | None, *, now: float) -> bool:
-        """Claim a "computing" plan whose claim is still the one of `claimed_at`; else False."""
+    def take_over_plan(
+        self, plan_id: int, claimed_at: float | None, *, by: str, now: float
+    ) -> bool:
+        """Claim a "computing" plan, for `by` at `now`, if its claim is still the one made at
+        `claimed_at`; else False."""
         ...
 
-    def reclaim_plan(self, plan_id: int, n_vehicles: int, *, now: float) -> bool:
-        """Set a done plan made with `n_vehicles` placed back to "computing"; else False."""
+    def reclaim_plan(self, plan_id: int, n_vehicles: int, *, by: str, now: float) -> bool:
+        """Set a done plan made with `n_vehicles` placed back to "computing", claimed by `by`
+        at `now`; else False."""
         ...
 
     def release_plan(self, network_id: int, horizon: int) -> None: ...
@@ -323,6 +336,17 @@ class Stores(Protocol):
 
     def write(self) -> AbstractContextManager[Store]: ...
     def read(self) -> AbstractContextManager[Store]: ...
+    def plan_lock(self, network_id: int, horizon: int) -> AbstractContextManager[bool]:
+        """Try to take the lock of the horizon's plan, without waiting; held for the block.
+
+        Yields whether it was taken (False: another worker holds it).  A worker holds it from
+        before it claims a plan until the plan is finished or given up, and it dies with its
+        holder (with the session on PostgreSQL, the process on SQLite), so a plan "computing"
+        whose lock is free was claimed by a worker that is gone.  It is no transaction: take
+        it outside them.  It may be shared with other horizons (a false "held" only makes the
+        asker wait for another plan).
+        """
+        ...
 
 
 class Context(Protocol):

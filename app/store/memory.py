@@ -371,7 +371,14 @@ class MemoryStore:
         return self._t.plans.get(horizon)
 
     def claim_plan(
-        self, network_id: int, horizon: int, planner: str, eta: float | None, *, now: float
+        self,
+        network_id: int,
+        horizon: int,
+        planner: str,
+        eta: float | None,
+        *,
+        by: str,
+        now: float,
     ) -> bool:
         t = self._t
         if horizon in t.plans:
@@ -379,24 +386,37 @@ class MemoryStore:
         self._keep(t.plans, horizon)
         self._keep_scalars()
         t.plans[horizon] = PlanRow(
-            t.next_plan_id, network_id, horizon, "computing", planner, eta, (), 0.0, 0.0, 0, now
+            t.next_plan_id,
+            network_id,
+            horizon,
+            "computing",
+            planner,
+            eta,
+            (),
+            0.0,
+            0.0,
+            0,
+            claimed_at=now,
+            claimed_by=by,
         )
         t.next_plan_id += 1
         return True
 
-    def take_over_plan(self, plan_id: int, claimed_at: float | None, *, now: float) -> bool:
+    def take_over_plan(
+        self, plan_id: int, claimed_at: float | None, *, by: str, now: float
+    ) -> bool:
         for h, p in self._t.plans.items():
             if p.id == plan_id and p.status == "computing" and p.claimed_at == claimed_at:
                 self._keep(self._t.plans, h)
-                self._t.plans[h] = replace(p, claimed_at=now)
+                self._t.plans[h] = replace(p, claimed_at=now, claimed_by=by)
                 return True
         return False
 
-    def reclaim_plan(self, plan_id: int, n_vehicles: int, *, now: float) -> bool:
+    def reclaim_plan(self, plan_id: int, n_vehicles: int, *, by: str, now: float) -> bool:
         for h, p in self._t.plans.items():
             if p.id == plan_id and p.status == "done" and p.n_vehicles == n_vehicles:
                 self._keep(self._t.plans, h)
-                self._t.plans[h] = replace(p, status="computing", claimed_at=now)
+                self._t.plans[h] = replace(p, status="computing", claimed_at=now, claimed_by=by)
                 return True
         return False
 
@@ -443,6 +463,7 @@ class MemoryStores:
     def __init__(self, network: Network, *, name: str = "network") -> None:
         self._tables = _Tables(network, name)
         self._lock = threading.RLock()
+        self._plan_lock = threading.Lock()
 
     @contextmanager
     def write(self) -> Iterator[MemoryStore]:
@@ -459,3 +480,14 @@ class MemoryStores:
     def read(self) -> Iterator[MemoryStore]:
         with self._lock:
             yield MemoryStore(self._tables)
+
+    @contextmanager
+    def plan_lock(self, network_id: int, horizon: int) -> Iterator[bool]:
+        """:meth:`app.store.Stores.plan_lock`: one lock for every plan (the tables, and so
+        every claim, live and die with this process)."""
+        held = self._plan_lock.acquire(blocking=False)
+        try:
+            yield held
+        finally:
+            if held:
+                self._plan_lock.release()

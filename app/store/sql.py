@@ -7,7 +7,10 @@ the ORM's per-statement bookkeeping on the hot paths.
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -19,6 +22,7 @@ from sqlalchemy import (
     CursorResult,
     Engine,
     Float,
+    Integer,
     String,
     any_,
     bindparam,
@@ -32,7 +36,7 @@ from sqlalchemy import (
     update,
 )
 from sqlalchemy.dialects import postgresql, sqlite
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
 
 from app.db import create_db_engine, create_session_factory, writer_slots
@@ -133,6 +137,22 @@ def _advance(greatest: Any) -> Any:
 
 # SQLite's many-argument max() is the scalar one.
 _ADVANCE = Precompiled({"sqlite": _advance(func.max), "postgresql": _advance(func.greatest)})
+_ORDER_VALUES = {
+    "horizon": bindparam("b_horizon", type_=BigInteger),
+    "kind": bindparam("b_kind", type_=String),
+    "node_index": bindparam("b_node"),
+    "route": bindparam("b_route", type_=String),
+    "version": bindparam("b_version"),
+}
+# A reassignment writes every changed order: the hot statements of assignment.
+_INSERT_ORDER = Precompiled(
+    insert(Assignment).values(vehicle_id=bindparam("b_vehicle", type_=String), **_ORDER_VALUES)
+)
+_UPDATE_ORDER = Precompiled(
+    update(Assignment)
+    .where(Assignment.vehicle_id == bindparam("b_vehicle", type_=String))
+    .values(_ORDER_VALUES)
+)
 _BUMP_FLEET = (
     update(ServiceState)
     .where(ServiceState.id == 1)
@@ -346,6 +366,16 @@ _PLAN_COLUMNS = (
     PlanRecord.compute_ms,
     PlanRecord.n_vehicles,
     PlanRecord.claimed_at,
+    PlanRecord.claimed_by,
+)
+# The lock of a plan being computed (SqlStores.plan_lock): on PostgreSQL a session advisory
+# lock of the two-integer kind, keyed by network and horizon (the node windows' lock is of the
+# one-bigint kind: the two never meet).
+_TRY_PLAN_LOCK = select(
+    func.pg_try_advisory_lock(bindparam("k1", type_=Integer), bindparam("k2", type_=Integer))
+)
+_PLAN_UNLOCK = select(
+    func.pg_advisory_unlock(bindparam("k1", type_=Integer), bindparam("k2", type_=Integer))
 )
 _P_PLAN = Precompiled(
     select(*_PLAN_COLUMNS).where(
@@ -371,6 +401,7 @@ def _plan(row: Any) -> PlanRow:
         compute_ms=row[8],
         n_vehicles=row[9],
         claimed_at=row[10],
+        claimed_by=row[11],
     )
 
 
@@ -738,19 +769,15 @@ class SqlStore:
         return {row[0]: _order(row) for row in _P_ORDERS.execute(self._conn).all()}
 
     def put_order(self, order: OrderRow) -> None:
-        values = {
-            "horizon": order.horizon,
-            "kind": order.kind,
-            "node_index": order.node_index,
-            "route": json.dumps(list(order.route)),
-            "version": order.version,
+        params = {
+            "b_vehicle": order.vehicle_id,
+            "b_horizon": order.horizon,
+            "b_kind": order.kind,
+            "b_node": order.node_index,
+            "b_route": json.dumps(list(order.route)),
+            "b_version": order.version,
         }
-        if order.version == 1:
-            self._conn.execute(insert(Assignment).values(vehicle_id=order.vehicle_id, **values))
-        else:
-            self._conn.execute(
-                update(Assignment).where(Assignment.vehicle_id == order.vehicle_id).values(values)
-            )
+        (_INSERT_ORDER if order.version == 1 else _UPDATE_ORDER).execute(self._conn, params)
 
     def mark_assigned(self, horizon: int) -> None:
         self._conn.execute(
@@ -770,7 +797,14 @@ class SqlStore:
         return None if row is None else _plan(row)
 
     def claim_plan(
-        self, network_id: int, horizon: int, planner: str, eta: float | None, *, now: float
+        self,
+        network_id: int,
+        horizon: int,
+        planner: str,
+        eta: float | None,
+        *,
+        by: str,
+        now: float,
     ) -> bool:
         try:
             with self.session.begin_nested():
@@ -782,13 +816,16 @@ class SqlStore:
                         planner=planner,
                         eta=eta,
                         claimed_at=now,
+                        claimed_by=by,
                     )
                 )
         except IntegrityError:
             return False
         return True
 
-    def take_over_plan(self, plan_id: int, claimed_at: float | None, *, now: float) -> bool:
+    def take_over_plan(
+        self, plan_id: int, claimed_at: float | None, *, by: str, now: float
+    ) -> bool:
         claim = (
             PlanRecord.claimed_at.is_(None)
             if claimed_at is None
@@ -797,11 +834,11 @@ class SqlStore:
         result: CursorResult[Any] = self._conn.execute(
             update(PlanRecord)
             .where(PlanRecord.id == plan_id, PlanRecord.status == "computing", claim)
-            .values(claimed_at=now)
+            .values(claimed_at=now, claimed_by=by)
         )
         return bool(result.rowcount)
 
-    def reclaim_plan(self, plan_id: int, n_vehicles: int, *, now: float) -> bool:
+    def reclaim_plan(self, plan_id: int, n_vehicles: int, *, by: str, now: float) -> bool:
         result: CursorResult[Any] = self._conn.execute(
             update(PlanRecord)
             .where(
@@ -809,7 +846,7 @@ class SqlStore:
                 PlanRecord.status == "done",
                 PlanRecord.n_vehicles == n_vehicles,
             )
-            .values(status="computing", claimed_at=now)
+            .values(status="computing", claimed_at=now, claimed_by=by)
         )
         return bool(result.rowcount)
 
@@ -869,6 +906,8 @@ class SqlStores:
         self.session_factory = create_session_factory(engine)
         self.read_factory = create_session_factory(reader)
         self.networks = NetworkCache(route_links)
+        self._plan_lock_path = _plan_lock_path(engine)
+        self._local_plan_lock = threading.Lock()
 
     @classmethod
     def connect(cls, url: str, *, route_links: int) -> SqlStores:
@@ -904,7 +943,84 @@ class SqlStores:
         with self.read_factory() as session:
             yield SqlStore(session, self.networks)
 
+    @contextmanager
+    def plan_lock(self, network_id: int, horizon: int) -> Iterator[bool]:
+        """:meth:`app.store.Stores.plan_lock`.
+
+        On PostgreSQL a session advisory lock keyed by (`network_id`, `horizon`), on a
+        connection of the reader pool held for the block (the writer pool's are counted for
+        the write gate); the server releases it when the session ends, however it ends.  On
+        SQLite, whose workers share one machine, an exclusive ``flock`` of the file
+        ``<database>-plan.lock`` for every plan (SQLite computes one at a time anyway), which
+        the kernel releases when the process dies; on an in-memory database, private to its
+        process, a lock of the process.
+        """
+        if self.dialect == "postgresql":
+            with self._advisory_plan_lock(network_id, horizon) as held:
+                yield held
+        elif self._plan_lock_path is not None:
+            with _file_lock(self._plan_lock_path) as held:
+                yield held
+        else:
+            held = self._local_plan_lock.acquire(blocking=False)
+            try:
+                yield held
+            finally:
+                if held:
+                    self._local_plan_lock.release()
+
+    @contextmanager
+    def _advisory_plan_lock(self, network_id: int, horizon: int) -> Iterator[bool]:
+        # Horizons beyond 32 bits wrap around: a collision only makes a waiter wait.
+        keys = {"k1": network_id, "k2": (horizon + 2**31) % 2**32 - 2**31}
+        with self.reader.connect() as conn:
+            held = bool(conn.execute(_TRY_PLAN_LOCK, keys).scalar_one())
+            conn.commit()  # the lock is the session's: it outlives the transaction
+            try:
+                yield held
+            finally:
+                if held:
+                    try:
+                        conn.execute(_PLAN_UNLOCK, keys)
+                        conn.commit()
+                    except DBAPIError:
+                        # Closing the session gives the lock back as surely.
+                        conn.invalidate()
+
     def dispose(self) -> None:
         """Close every pooled connection."""
         self.engine.dispose()
         self.reader.dispose()
+
+
+def _plan_lock_path(engine: Engine) -> str | None:
+    """The lock file of a SQLite database's plans, beside it; None for other databases and
+    in-memory ones."""
+    url = engine.url
+    database = (url.database or "").removeprefix("file:")
+    if engine.dialect.name != "sqlite" or database in ("", ":memory:"):
+        return None
+    if url.query.get("mode") == "memory":
+        return None
+    return os.path.abspath(database) + "-plan.lock"
+
+
+@contextmanager
+def _file_lock(path: str) -> Iterator[bool]:
+    """Try to take an exclusive ``flock`` of `path` (created if missing), without waiting;
+    yields whether it was taken, and gives it back when the block ends.
+
+    Each call opens the file anew: ``flock`` locks belong to the open file, so two threads of
+    one process exclude each other too.
+    """
+    fd = os.open(path, os.O_RDONLY | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            held = False
+        else:
+            held = True
+        yield held
+    finally:
+        os.close(fd)  # closing the file gives the lock back

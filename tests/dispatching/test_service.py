@@ -2,9 +2,21 @@
 
 from __future__ import annotations
 
+import os
+import socket
+import threading
+import time
+from typing import Any
+
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, update
 
+from app.dispatching import service
+from app.dispatching.service import Dispatcher
+from app.models import PlanRecord
+from app.runtime import Runtime
+from app.store.sql import SqlStores
 from tests.conftest import ViewerClient, register
 
 
@@ -68,21 +80,136 @@ def test_an_explorer_keeps_its_route_until_it_is_driven(database_url: str) -> No
         assert new["kind"] == "route" and origin[new["route"][0]] == end
 
 
-def test_a_claim_left_by_a_dead_worker_is_taken_over(client: TestClient) -> None:
-    import time
+def _runtime(client: TestClient) -> Runtime:
+    runtime: Runtime = client.app.state.runtime  # type: ignore[attr-defined]
+    return runtime
 
-    runtime = client.app.state.runtime  # type: ignore[attr-defined]
+
+def _plans_made(runtime: Runtime) -> float:
+    value = runtime.metrics.registry.get_sample_value("hailfleet_planning_seconds_count")
+    return 0.0 if value is None else value
+
+
+def _owner() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def test_the_plan_lock_has_one_holder_across_replicas_and_is_given_back(
+    database_url: str,
+) -> None:
+    first = SqlStores.connect(database_url, route_links=5)
+    second = SqlStores.connect(database_url, route_links=5)
+    try:
+        with first.plan_lock(1, 0) as held:
+            assert held
+            with second.plan_lock(1, 0) as again, first.plan_lock(1, 0) as twice:
+                assert not again and not twice  # another replica, and another thread
+        with second.plan_lock(1, 0) as held:
+            assert held
+    finally:
+        first.dispose()
+        second.dispose()
+
+
+def test_a_claim_whose_lock_is_free_is_taken_over_at_once(client: TestClient) -> None:
+    """A worker that died mid-plan left its claim "computing", just made, and its lock went
+    with it: the next read takes the claim over without waiting for any timeout."""
+    runtime = _runtime(client)
     with runtime.stores.write() as store:
         network_id, _net = store.current_network()
-        assert store.claim_plan(network_id, 0, "chance_constrained", 0.9, now=time.time() - 60)
+        assert store.claim_plan(
+            network_id, 0, "chance_constrained", 0.9, by="gone:4242", now=time.time()
+        )
     start = time.monotonic()
-    plan = client.get("/v1/plan").json()
-    assert plan["horizon"] == 0 and plan["planner"] == "chance_constrained"
-    assert time.monotonic() - start < 30  # a hang detector: the old code waited 60 s
+    r = client.get("/v1/plan")
+    elapsed = time.monotonic() - start
+    assert r.status_code == 200, r.text
+    assert r.json()["horizon"] == 0 and r.json()["planner"] == "chance_constrained"
+    assert elapsed < 2.0, f"the dead worker's claim was taken over after {elapsed:.1f} s"
     with runtime.stores.read() as store:
         row = store.plan(network_id, 0)
-        assert row is not None and row.status == "done"
-        assert row.claimed_at is not None and row.claimed_at > time.time() - 30
+    assert row is not None and row.status == "done" and row.claimed_by == _owner()
+
+
+def test_a_claim_without_an_owner_is_taken_over_after_the_timeout(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A claim made by a version that took no lock (no owner) cannot be checked: it is taken
+    over only once it is older than the wall-clock timeout."""
+    monkeypatch.setattr(service, "_TAKEOVER_S", 0.5)
+    runtime = _runtime(client)
+    with runtime.stores.write() as store:
+        network_id, _net = store.current_network()
+        assert store.claim_plan(network_id, 0, "chance_constrained", 0.9, by="x", now=time.time())
+    engine = create_engine(runtime.settings.database_url)
+    with engine.begin() as conn:
+        conn.execute(update(PlanRecord).values(claimed_by=None))
+    engine.dispose()
+    start = time.monotonic()
+    r = client.get("/v1/plan")
+    assert r.status_code == 200, r.text
+    assert time.monotonic() - start >= 0.4  # it waited for the timeout (no upper bound)
+    with runtime.stores.read() as store:
+        row = store.plan(network_id, 0)
+    assert row is not None and row.status == "done" and row.claimed_by == _owner()
+
+
+def test_a_live_claim_is_waited_for_without_a_turn_at_the_write_gate(client: TestClient) -> None:
+    """While another worker holds the plan's lock, a read waits for its plan, and holds no
+    turn at the write gate meanwhile: a batch gets through (the SQLite gate has one slot, so
+    it would queue behind the read); when the lock is given up unfinished, the read takes the
+    claim over."""
+    runtime = _runtime(client)
+    node = client.get("/v1/network").json()["nodes"][0]["id"]
+    vid, auth = register(client)
+    answer: list[Any] = []
+    with runtime.stores.write() as store:
+        network_id, _net = store.current_network()
+    with runtime.stores.plan_lock(network_id, 0) as held:
+        assert held
+        with runtime.stores.write() as store:
+            assert store.claim_plan(
+                network_id, 0, "chance_constrained", 0.9, by="elsewhere:1", now=time.time()
+            )
+        waiter = threading.Thread(target=lambda: answer.append(client.get("/v1/plan")))
+        waiter.start()
+        time.sleep(0.3)  # the read is waiting for the plan by now
+        _report(client, vid, auth, 1, node, 5.0)  # through the gate, as the read waits
+        assert not answer, "the read did not wait for the claimer's plan"
+    waiter.join(10.0)
+    assert not waiter.is_alive() and answer[0].status_code == 200, answer
+    with runtime.stores.read() as store:
+        row = store.plan(network_id, 0)
+    assert row is not None and row.status == "done" and row.claimed_by == _owner()
+
+
+def test_a_plan_is_claimed_once_per_horizon_across_replicas(client: TestClient) -> None:
+    """Two replicas (runtimes with engines of their own) and four workers each ask for the
+    plan at once: one computes it, the others wait for it."""
+    first = _runtime(client)
+    node = client.get("/v1/network").json()["nodes"][0]["id"]
+    vid, auth = register(client)
+    _report(client, vid, auth, 1, node, 5.0)
+    second = Runtime.create(first.settings)
+    try:
+        barrier = threading.Barrier(8)
+        plans: list[tuple[int, int]] = []
+
+        def ask(runtime: Runtime) -> None:
+            barrier.wait(10.0)
+            current = Dispatcher(runtime).refresh()
+            plans.append((current.plan.id, current.horizon))
+
+        threads = [threading.Thread(target=ask, args=(runtime,)) for runtime in [first, second] * 4]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30.0)
+        assert not any(t.is_alive() for t in threads)
+        assert len(plans) == 8 and len(set(plans)) == 1
+        assert _plans_made(first) + _plans_made(second) == 1
+    finally:
+        second.stores.dispose()
 
 
 def test_a_growing_fleet_is_planned_for_again_once_it_has_grown_by_a_quarter(
@@ -92,8 +219,7 @@ def test_a_growing_fleet_is_planned_for_again_once_it_has_grown_by_a_quarter(
     nodes = [n["id"] for n in client.get("/v1/network").json()["nodes"]]
 
     def plans() -> float:
-        value = runtime.metrics.registry.get_sample_value("hailfleet_planning_seconds_count")
-        return 0.0 if value is None else value
+        return _plans_made(runtime)
 
     made = []
     for i in range(12):

@@ -6,22 +6,31 @@ statistics are exactly the sums of the logged batches and equal the rebuild from
 retrying every unacknowledged batch now succeeds (as a duplicate if it had committed).
 
 The kill moment is random; the seed is printed (and can be fixed with HAILFLEET_E2E_SEED).
+
+A process SIGKILLed mid-plan leaves its claim "computing": its lock dies with it, so the
+claim is taken over at once, by a live replica that was waiting for the plan and by a service
+restarted after the kill alike.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import random
+import socket
 import threading
 import time
+from multiprocessing.synchronize import Event
 from pathlib import Path
 from typing import Any
 
 import httpx
+import pytest
 
 from app.db import create_db_engine, create_session_factory
 from app.observations.rebuild import rebuild
 from app.store.log import LogStore
+from app.store.sql import SqlStores
 from tests.conftest import ADMIN, make_settings
 from tests.e2e.server import Server, Totals, logged_batches, random_batch, stored_totals
 from tests.observations.reference import log_totals
@@ -208,3 +217,105 @@ def test_sigkill_mid_stream_loses_no_acknowledged_batch(database_url: str, tmp_p
         srv.kill()
     elapsed = time.monotonic() - began
     assert elapsed < BUDGET_S, f"took {elapsed:.1f} s"
+
+
+# -- a SIGKILL mid-plan ---------------------------------------------------------------------
+
+TAKEN_OVER_S = 2.0
+"""The issue's bound on the first answers once the claimer is dead (measured generously: the
+request's whole round trip)."""
+
+
+def _claim_and_compute_forever(url: str, horizon: int, claimed: Event) -> None:
+    """What a worker does when it claims a plan (``Dispatcher._ensure_plan``: the plan's lock,
+    then the claim, committed), then "computing" until it is killed."""
+    stores = SqlStores.connect(url, route_links=5)
+    with stores.read() as store:
+        network_id, _net = store.current_network()
+    with stores.plan_lock(network_id, horizon) as held:
+        assert held, "another worker holds the plan's lock"
+        owner = f"{socket.gethostname()}:{os.getpid()}"
+        with stores.write() as store:
+            assert store.claim_plan(
+                network_id, horizon, "pooled_served", None, by=owner, now=time.time()
+            )
+        claimed.set()
+        time.sleep(600)
+
+
+def _claimer(url: str, horizon: int) -> multiprocessing.process.BaseProcess:
+    """A process that has claimed the horizon's plan and is computing it (until killed)."""
+    ctx = multiprocessing.get_context("spawn")
+    claimed = ctx.Event()
+    process = ctx.Process(target=_claim_and_compute_forever, args=(url, horizon, claimed))
+    process.start()
+    if not claimed.wait(60.0):
+        process.kill()
+        raise AssertionError("the claimer did not claim the plan")
+    return process
+
+
+def _report(http: httpx.Client, vid: str, auth: dict[str, str], seq: int, t: float) -> None:
+    node = http.get("/v1/network").json()["nodes"][0]["id"]
+    body = {"seq": seq, "event_time": t, "status": {"node": node, "state": "free", "time": t}}
+    r = http.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth)
+    assert r.status_code == 200, r.text
+
+
+def _timed_get(http: httpx.Client, path: str, auth: dict[str, str]) -> tuple[float, Any]:
+    start = time.monotonic()
+    r = http.get(path, headers=auth)
+    assert r.status_code == 200, r.text
+    return time.monotonic() - start, r.json()
+
+
+@pytest.mark.timeout(180)
+def test_a_claim_left_by_a_process_killed_mid_plan_is_taken_over_at_once(
+    database_url: str, tmp_path: Path
+) -> None:
+    srv = Server(database_url, ADMIN, log_dir=tmp_path)
+    try:
+        srv.start()
+        fleet, _links, _nodes = _register(srv, 1)
+        ((vid, auth),) = fleet
+        http = httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False, headers=srv.admin)
+        _report(http, vid, auth, 1, 5.0)
+
+        # A replica that waits for the plan of a worker killed mid-plan: it waits while the
+        # claimer lives (and lets batches through meanwhile), and answers at once after.
+        claimer = _claimer(database_url, 0)
+        answers: list[tuple[float, Any]] = []
+        waiter = threading.Thread(
+            target=lambda: answers.append(_timed_get(http, f"/v1/vehicles/{vid}/assignment", auth)),
+            daemon=True,
+        )
+        waiter.start()
+        time.sleep(0.5)
+        _report(http, vid, auth, 2, 6.0)
+        assert not answers, "the assignment was answered while the plan was being computed"
+        killed = time.monotonic()
+        claimer.kill()
+        claimer.join(10.0)
+        waiter.join(TAKEN_OVER_S + 10.0)
+        after_kill = time.monotonic() - killed
+        assert answers and answers[0][1]["horizon"] == 0
+        print(f"waiting replica: answered {after_kill:.2f} s after the claimer's SIGKILL")
+        assert after_kill < TAKEN_OVER_S
+
+        # The service and the claimer of the next horizon both die: once restarted, the
+        # service's first answers take the claim over at once.
+        _report(http, vid, auth, 3, 305.0)
+        http.close()
+        srv.kill()
+        claimer = _claimer(database_url, 1)
+        claimer.kill()
+        claimer.join(10.0)
+        srv.start()
+        with httpx.Client(base_url=srv.url, timeout=TIMEOUT, trust_env=False) as http:
+            took, order = _timed_get(http, f"/v1/vehicles/{vid}/assignment", auth)
+            took_plan, plan = _timed_get(http, "/v1/plan", srv.admin)
+        print(f"after the restart: the assignment in {took:.2f} s, the plan in {took_plan:.2f} s")
+        assert order["horizon"] == 1 and plan["horizon"] == 1
+        assert took < TAKEN_OVER_S and took_plan < TAKEN_OVER_S
+    finally:
+        srv.kill()
