@@ -258,7 +258,10 @@ def _openapi(args: argparse.Namespace) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hailfleet", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="hailfleet",
+        description="The Hailfleet dispatcher: the service, its database, networks and forecasts.",
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -284,7 +287,8 @@ def _parser() -> argparse.ArgumentParser:
     spec.add_argument("-o", "--output", default="openapi/openapi.json")
     spec.set_defaults(func=_openapi)
 
-    demo = sub.add_parser("demo", help="plan one horizon on a synthetic network")
+    # Not "demo": that is `hailfleet-sim demo` (`make demo`), the service with a fleet.
+    demo = sub.add_parser("plan-once", help="plan one horizon on a synthetic network")
     demo.add_argument("--seed", type=int, default=7)
     demo.add_argument("--nodes", type=int, default=33)
     demo.add_argument("--vehicles", type=int, default=5)

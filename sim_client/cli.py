@@ -94,7 +94,10 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hailfleet-sim", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="hailfleet-sim",
+        description="The simulated side of the fleet: shuttles, sensors, experiments, load.",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     network = sub.add_parser("network", help="synthetic networks for tests and load")
     net_sub = network.add_subparsers(dest="network_command", required=True)

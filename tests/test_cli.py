@@ -29,7 +29,7 @@ def test_forecast_rejects_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_demo_orders_every_vehicle(capsys: pytest.CaptureFixture[str]) -> None:
-    assert cli.main(["demo", "--vehicles", "4"]) == 0
+    assert cli.main(["plan-once", "--vehicles", "4"]) == 0
     out = capsys.readouterr().out
     assert out.count("vehicle ") == 4
     assert "planner: chance_constrained" in out
