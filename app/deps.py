@@ -12,13 +12,14 @@ its own transactions), and while another worker computes the horizon's plan it w
 without one; declare it before the operation's store, whose transaction then begins after it
 and sees what it wrote.
 
-An operation that may write (or plan and assign, which writes) takes a turn at the runtime's
+An operation that writes takes a turn at the runtime's
 write gate with :data:`WriteGateDep` before anything of it runs in the thread pool and keeps
 it until its transaction has ended; :data:`StoreDep` takes one itself.  Declare it before any
 dependency that reads the database, so that no connection is held while waiting.
 :func:`as_vehicle` does it for a vehicle's write in one call (turn, token check, work and
 commit), through the runtime's group commit, which shares the hop and the transaction between
-the vehicles' writes that arrive together.
+the vehicles' writes that arrive together.  Planning and assigning take turns of their own,
+only when there is something to write (:func:`up_to_date`).
 """
 
 from __future__ import annotations
