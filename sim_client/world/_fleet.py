@@ -24,7 +24,8 @@ The fleet's protocol
   whose ``version`` differs from the one the vehicle last applied is applied to a free
   vehicle (a serving vehicle keeps going; after its drop-off it asks anew).  A vehicle
   mid-link finishes the link first.  How each kind of order is driven is in
-  :mod:`sim_client.world._orders`; a waiting vehicle given ``idle`` reports its status anew.
+  :mod:`sim_client.world._orders`; a waiting vehicle given ``idle`` reports its status anew
+  and asks again.
 * :meth:`Fleet.advance_clock` sends the empty batches of vehicles 0 and 1, which move the
   dispatcher's event-time clock (the world's horizon starts).
 
@@ -272,6 +273,10 @@ class Fleet:
     def _idle_status(self, v: Vehicle, generation: int) -> None:
         if v.is_current(generation) and v.waiting:
             self._report(v)
+            # The service can place the vehicle now: ask rather than wait for a push, which
+            # over a network may come after the world has moved on (or never, in a short run).
+            if v.is_current(generation) and v.waiting and not v.serving:
+                self._ask(v)
 
     def _ask_if_needed(self, v: Vehicle) -> None:
         if v.needs_order and v.waiting:

@@ -102,7 +102,8 @@ def test_idle_vehicles_report_at_the_start_and_every_minute() -> None:
         windows = [(o["time"], o["window_s"]) for b in batches for o in b["node_observations"]]
         assert windows == [(60.0, 60.0), (120.0, 60.0)]
         assert v.phase is Phase.WAITING
-    assert fleet.counts["reports"] == 8 and fleet.counts["assignment_requests"] == 2
+    # Each vehicle asks at t = 0, and again after the idle order's fresh status.
+    assert fleet.counts["reports"] == 8 and fleet.counts["assignment_requests"] == 4
 
 
 def test_a_customer_is_served_at_once_and_driven_to_their_destination() -> None:
