@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-from sqlalchemy import create_engine, inspect, select, text
+from sqlalchemy import Connection, create_engine, inspect, select, text
 from sqlalchemy.engine import make_url
 
 from app import migrate
@@ -69,6 +69,23 @@ def _schema_differences(url: str) -> list[object]:
             return list(compare_metadata(ctx, Base.metadata))
     finally:
         engine.dispose()
+
+
+def _up_to_head_and_current(url: str) -> None:
+    """Upgrade `url` to head again: the schema is then exactly the models'."""
+    migrate.upgrade(url)
+    assert _version(url) == HEAD
+    assert _schema_differences(url) == []
+
+
+def _insert_network(conn: Connection) -> None:
+    """Network 1, current, with 2 nodes: what rows of the per-network tables refer to."""
+    conn.execute(
+        text(
+            "INSERT INTO networks (id, name, data, n_nodes, n_links, current) "
+            "VALUES (1, 'n', '{}', 2, 0, true)"
+        )
+    )
 
 
 def test_upgrade_downgrade_upgrade(empty_url: str) -> None:
@@ -129,9 +146,7 @@ def test_the_second_migration_goes_down_to_the_first_and_back(empty_url: str) ->
     migrate.upgrade(empty_url, "0002")
     assert _version(empty_url) == "0002"
     assert _schema_differences(empty_url) != []  # observed_until_us comes with 0003
-    migrate.upgrade(empty_url)
-    assert _version(empty_url) == HEAD
-    assert _schema_differences(empty_url) == []
+    _up_to_head_and_current(empty_url)
 
 
 def test_the_third_migration_gives_existing_nodes_a_zero_watermark_and_goes_back(
@@ -140,12 +155,7 @@ def test_the_third_migration_gives_existing_nodes_a_zero_watermark_and_goes_back
     migrate.upgrade(empty_url, "0002")
     engine = create_engine(empty_url)
     with engine.begin() as conn:
-        conn.execute(
-            text(
-                "INSERT INTO networks (id, name, data, n_nodes, n_links, current) "
-                "VALUES (1, 'n', '{}', 2, 0, true)"
-            )
-        )
+        _insert_network(conn)
         conn.execute(
             text(
                 "INSERT INTO node_stats (network_id, node_index, customers, non_customers) "
@@ -169,9 +179,7 @@ def test_the_third_migration_gives_existing_nodes_a_zero_watermark_and_goes_back
         kept = conn.execute(text("SELECT sum(non_customers) FROM node_stats")).scalar_one()
     engine.dispose()
     assert "observed_until_us" not in columns and kept == 9
-    migrate.upgrade(empty_url)
-    assert _version(empty_url) == HEAD
-    assert _schema_differences(empty_url) == []
+    _up_to_head_and_current(empty_url)
 
 
 def test_the_fifth_migration_starts_the_clock_s_quorum_at_the_clock_and_goes_back(
@@ -198,9 +206,7 @@ def test_the_fifth_migration_starts_the_clock_s_quorum_at_the_clock_and_goes_bac
         kept = conn.execute(text("SELECT clock FROM service_state")).scalar_one()
     engine.dispose()
     assert not columns & {"clock_lead_vehicle", "clock_lead", "clock_second"} and kept == 1234.5
-    migrate.upgrade(empty_url)
-    assert _version(empty_url) == HEAD
-    assert _schema_differences(empty_url) == []
+    _up_to_head_and_current(empty_url)
 
 
 def test_the_sixth_migration_gives_existing_claims_no_owner_and_goes_back(
@@ -209,12 +215,7 @@ def test_the_sixth_migration_gives_existing_claims_no_owner_and_goes_back(
     migrate.upgrade(empty_url, "0005")
     engine = create_engine(empty_url)
     with engine.begin() as conn:
-        conn.execute(
-            text(
-                "INSERT INTO networks (id, name, data, n_nodes, n_links, current) "
-                "VALUES (1, 'n', '{}', 2, 0, true)"
-            )
-        )
+        _insert_network(conn)
         conn.execute(
             text(
                 "INSERT INTO plans (network_id, horizon, status, planner, vehicles, objective, "
@@ -235,9 +236,7 @@ def test_the_sixth_migration_gives_existing_claims_no_owner_and_goes_back(
         kept = conn.execute(text("SELECT horizon, claimed_at FROM plans")).all()
     engine.dispose()
     assert "claimed_by" not in columns and [tuple(r) for r in kept] == [(7, 1234.5)]
-    migrate.upgrade(empty_url)
-    assert _version(empty_url) == HEAD
-    assert _schema_differences(empty_url) == []
+    _up_to_head_and_current(empty_url)
 
 
 def test_upgrades_at_the_same_time_take_turns(empty_url: str) -> None:
