@@ -24,8 +24,8 @@ The fleet's protocol
   whose ``version`` differs from the one the vehicle last applied is applied to a free
   vehicle (a serving vehicle keeps going; after its drop-off it asks anew).  A vehicle
   mid-link finishes the link first.  How each kind of order is driven is in
-  :mod:`sim_client.world._orders`; a waiting vehicle given ``idle`` reports its status anew
-  and asks again.
+  :mod:`sim_client.world._orders`; a vehicle given ``idle`` reports its status anew and asks
+  again, then, while still idle, after each of its status reports.
 * :meth:`Fleet.advance_clock` sends the empty batches of vehicles 0 and 1, which move the
   dispatcher's event-time clock (the world's horizon starts).
 
@@ -259,6 +259,8 @@ class Fleet:
         v.obs_start = self._queue.now
         self._queue.schedule(v.obs_start + _HEARTBEAT_S, P_VEHICLE, self._heartbeat, v, generation)
         self._report(v, node_observations=obs, link_counts=links)
+        if v.needs_order and not v.serving:  # still idle: the service may place it now
+            self._ask(v)
 
     def _depart(self, v: Vehicle, generation: int) -> None:
         if not v.is_current(generation) or not v.waiting:
@@ -325,6 +327,8 @@ class Fleet:
                 self._queue.schedule(t, P_ACT, self._depart, v, v.cancel_pending())
             elif plan.kind == "idle":
                 self._queue.schedule(t, P_ACT, self._idle_status, v, v.generation)
+        if plan.kind == "idle":
+            v.needs_order = True  # asked for again after its next status
 
     def _report(
         self,
