@@ -49,6 +49,7 @@ __all__ = [
     "WriteGateDep",
     "as_vehicle",
     "runtime_of",
+    "up_to_date",
 ]
 
 T = TypeVar("T")
@@ -154,27 +155,30 @@ def require_reader(runtime: RuntimeDep, credentials: CredentialsDep) -> None:
 ReaderDep = Annotated[None, Depends(require_reader)]
 
 
-async def _brought_up_to_date(request: Request, runtime: Runtime, *, assign: bool) -> Current:
+async def up_to_date(
+    runtime: Runtime, *, assign: bool, held: bool = False, bounded: bool = True
+) -> Current:
     """What :meth:`Dispatcher.fresh` finds without a turn at the write gate, else what
     :meth:`Dispatcher.try_refresh` makes under one (held only while it runs: it commits its
-    own transactions, and what the operation reads afterwards is read-only).
+    own transactions, and what the caller reads afterwards is read-only).
 
     While another worker (a request, a replica) computes the horizon's plan, ``try_refresh``
     returns None and the plan is waited for (:meth:`Dispatcher.wait_for_plan`) *without* a
     turn: waiting only reads, and on SQLite, whose gate has one slot, every batch of the
     process would otherwise queue behind this read for as long as the plan takes (or, before
     a dead claimer is found gone, longer).  The turn is taken again, queueing like any
-    request, to write the assignments or compute the plan.  An operation that declared its
-    own turn (none does) keeps it throughout, and waits under it.
+    request, to write the assignments or compute the plan.  A caller that `held` a turn
+    already keeps it throughout, and waits under it; `bounded` as for
+    :meth:`app.write_gate.WriteGate.turn` (streams wait without a bound).
     """
     dispatcher = Dispatcher(runtime)
     found = await run_in_threadpool(dispatcher.fresh, assign=assign)
     if found is not None:
         return found
-    if request.scope.get(_TURN):  # the operation holds a turn already
+    if held:
         return await run_in_threadpool(dispatcher.refresh, assign=assign)
     while True:
-        async with runtime.write_gate.turn():
+        async with runtime.write_gate.turn(bounded=bounded):
             made = await run_in_threadpool(dispatcher.try_refresh, assign=assign)
         if made is not None:
             return made
@@ -183,12 +187,12 @@ async def _brought_up_to_date(request: Request, runtime: Runtime, *, assign: boo
 
 async def current(request: Request, runtime: RuntimeDep) -> Current:
     """The plan and the assignments brought up to date (they may be computed and stored)."""
-    return await _brought_up_to_date(request, runtime, assign=True)
+    return await up_to_date(runtime, assign=True, held=bool(request.scope.get(_TURN)))
 
 
 async def current_plan(request: Request, runtime: RuntimeDep) -> Current:
     """The horizon's plan, computed if nobody has (assignments as they are)."""
-    return await _brought_up_to_date(request, runtime, assign=False)
+    return await up_to_date(runtime, assign=False, held=bool(request.scope.get(_TURN)))
 
 
 CurrentDep = Annotated[Current, Depends(current)]

@@ -19,8 +19,9 @@ logs).  A refused connection is accepted, then closed with ``4000 + `` the REST 
 REST message as its reason: 4401 no token or an unknown one, 4403 a token that may not (another
 vehicle's, the viewer's or the admin's on a vehicle's stream), 4404 no such vehicle (also when
 it is gone later).  Messages from the client are ignored.  All database and serialization work
-runs in the thread pool (:mod:`app.streams.service`); computing a message may plan and assign, so
-it first takes a turn at the runtime's write gate (see :class:`app.write_gate.WriteGate`).
+runs in the thread pool (:mod:`app.streams.service`); a message is computed from the plan and
+assignments brought up to date as for the REST reads (:func:`app.deps.up_to_date`: a turn at the
+write gate only when something must be written, none while another worker's plan is awaited).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from fastapi import APIRouter, WebSocket
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 
+from app.deps import up_to_date
 from app.errors import DomainError, NotFound, status_of
 from app.runtime import Runtime
 from app.streams import service
@@ -94,15 +96,15 @@ def _reason(text: str) -> str:
 
 
 async def _assignment_message(runtime: Runtime, vehicle_id: str) -> str:
-    async with runtime.write_gate.turn(bounded=False):
-        return await run_in_threadpool(service.assignment_message, runtime, vehicle_id)
+    current = await up_to_date(runtime, assign=True, bounded=False)
+    return await run_in_threadpool(service.assignment_message, runtime, current, vehicle_id)
 
 
 async def _dashboard_message(
     runtime: Runtime, kind: Literal["snapshot", "update"]
 ) -> tuple[int, str]:
-    async with runtime.write_gate.turn(bounded=False):
-        return await run_in_threadpool(service.dashboard_message, runtime, kind)
+    current = await up_to_date(runtime, assign=False, bounded=False)
+    return await run_in_threadpool(service.dashboard_message, runtime, current, kind)
 
 
 async def _refuse(websocket: WebSocket, error: DomainError) -> None:

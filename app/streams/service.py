@@ -19,7 +19,7 @@ from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 
 from app.dispatching.schemas import LinkPosteriorPublic, NodePosteriorPublic, PlanPublic
-from app.dispatching.service import Dispatcher
+from app.dispatching.service import Current, Dispatcher
 from app.errors import DomainError
 from app.runtime import Runtime
 from app.store import StateRow
@@ -147,14 +147,14 @@ def reader_refusal(runtime: Runtime, token: str | None) -> DomainError | None:
 # -- messages -----------------------------------------------------------------------------
 
 
-def assignment_message(runtime: Runtime, vehicle_id: str) -> str:
+def assignment_message(runtime: Runtime, current: Current, vehicle_id: str) -> str:
     """The vehicle's current order as JSON text, the ``GET /v1/vehicles/{id}/assignment`` body.
 
-    Refreshed exactly as the GET does (plans the horizon if nobody has, reassigns if the fleet
-    changed); `NotFound` if the vehicle is gone.
+    `current` comes from :func:`app.deps.up_to_date`, as for the GET (the horizon planned if
+    nobody had, the fleet reassigned if it changed); only reads.  `NotFound` if the vehicle is
+    gone.
     """
     dispatcher = Dispatcher(runtime)
-    current = dispatcher.refresh()
     with runtime.stores.read() as store:
         return dispatcher.assignment(store, current, vehicle_id).model_dump_json()
 
@@ -171,19 +171,23 @@ class DashboardMessage(BaseModel):
 
 
 def dashboard_message(
-    runtime: Runtime, kind: Literal["snapshot", "update"], *, attempts: int = 3
+    runtime: Runtime,
+    current: Current,
+    kind: Literal["snapshot", "update"],
+    *,
+    attempts: int = 3,
 ) -> tuple[int, str]:
-    """The plan and posteriors now, and the revision they reflect, as JSON text.
+    """The plan and posteriors now, and the revision they reflect, as JSON text; only reads.
 
-    The plan is read (or computed) in a transaction of its own, so the revision is read before
-    and after: when they differ, something happened in between and it is read again.  After
-    `attempts` the earlier revision is reported, which the content reflects at least, so the
-    caller's next poll sends the rest.
+    `current` is the plan from :func:`app.deps.up_to_date`.  The plan is looked up in a
+    transaction of its own, so the revision is read before and after: when they differ,
+    something happened in between and it is read again.  After `attempts` the earlier revision
+    is reported, which the content reflects at least, so the caller's next poll sends the rest.
     """
     dispatcher = Dispatcher(runtime)
     before = read_state(runtime).revision
     for attempt in range(attempts):
-        current = dispatcher.refresh(assign=False)
+        current = dispatcher.fresh(assign=False) or current
         with runtime.stores.read() as store:
             state = store.state()
             plan = dispatcher.plan(store, current)
