@@ -22,8 +22,8 @@ class Runtime:
     """Settings, database and shared state of one service process.
 
     Requests that may write take a turn at ``write_gate`` first (see
-    :class:`app.write_gate.WriteGate`); observation batches go through ``group_commit``, which
-    takes the turns for them.
+    :class:`app.write_gate.WriteGate`); observation batches and registrations go through
+    ``group_commit``, which takes the turns for them.
 
     Group commit shares transactions only on SQLite (at most ``group_commit_max`` jobs each):
     its one writer runs them one after another anyway.  On PostgreSQL each job keeps its own

@@ -74,7 +74,8 @@ class Settings(BaseSettings):
     group_commit_max: int = Field(
         64,
         ge=1,
-        description="most observation batches committed in one transaction on SQLite (1: off)",
+        description="most observation batches and registrations committed in one transaction on"
+        " SQLite (1: off)",
     )
     future_tolerance_s: float = Field(3600.0, gt=0.0)
     clock_start_s: float = Field(

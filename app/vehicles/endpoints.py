@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from app.deps import AdminDep, ReaderDep, ReadStoreDep, StoreDep
+from app.deps import AdminDep, ReaderDep, ReadStoreDep, RuntimeDep
 from app.errors import Forbidden, TooLarge, Unauthorized, Unavailable, responses
 from app.routing import JsonRoute
 from app.vehicles import service
@@ -19,9 +19,11 @@ router = APIRouter(prefix="/v1/vehicles", tags=["vehicles"], route_class=JsonRou
     response_model=VehicleCreated,
     responses=responses(Unauthorized, Forbidden, TooLarge, Unavailable),
 )
-def register_vehicle(body: VehicleCreate, _admin: AdminDep, store: StoreDep) -> VehicleCreated:
+async def register_vehicle(
+    body: VehicleCreate, _admin: AdminDep, runtime: RuntimeDep
+) -> VehicleCreated:
     """Register a shuttle (admin); returns its id and bearer token."""
-    return service.register(store, body.name)
+    return await runtime.group_commit.run(lambda store: service.register(store, body.name))
 
 
 @router.get("", response_model=list[VehiclePublic], responses=responses(Unauthorized))

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 
+import httpx
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, select, text
 
 from app.models import Vehicle
 from tests.conftest import ADMIN, VIEW, register
+
+_ADMIN = {"Authorization": f"Bearer {ADMIN}"}
 
 
 def _stored(database_url: str) -> list[dict[str, object]]:
@@ -169,3 +173,40 @@ def test_odd_vehicle_ids_in_the_path_are_client_errors(
             assert conn.execute(text("SELECT count(*) FROM vehicles")).scalar() == 1
     finally:
         engine.dispose()
+
+
+def test_registrations_that_arrive_together_share_a_commit(sqlite_url: str) -> None:
+    """A burst of registrations (a fleet brought up at once) is committed in groups, not one
+    transaction each; every vehicle still gets its own id and token."""
+    from sqlalchemy import event
+
+    from app.main import create_app
+    from tests.conftest import make_settings
+
+    app = create_app(make_settings(sqlite_url), migrate_on_start=False)
+    runtime = app.state.runtime
+    commits: list[int] = []
+    event.listen(runtime.stores.engine, "commit", lambda conn: commits.append(1))
+    burst = 24
+
+    async def main() -> list[httpx.Response]:
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+            async with runtime.write_gate.turn():  # the writer busy while the burst arrives
+                sent = [
+                    asyncio.create_task(
+                        c.post("/v1/vehicles", json={"name": f"s{i}"}, headers=_ADMIN)
+                    )
+                    for i in range(burst)
+                ]
+                await asyncio.sleep(0.2)
+            return await asyncio.gather(*sent)
+
+    try:
+        responses = asyncio.run(main())
+    finally:
+        runtime.stores.dispose()
+    assert [r.status_code for r in responses] == [201] * burst
+    assert len({r.json()["token"] for r in responses}) == burst
+    assert len(_stored(sqlite_url)) == burst
+    assert 1 <= len(commits) < burst / 4
