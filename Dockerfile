@@ -17,21 +17,20 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /app
 
-# Dependencies first, from pyproject.toml alone, so that a code change does not reinstall them
-# (every dependency ships manylinux wheels: no compiler is needed).
-# The image serves SQLite and PostgreSQL alike: the runtime dependencies and the postgres extra.
-COPY pyproject.toml README.md ./
-RUN python -c "import subprocess, sys, tomllib; \
-project = tomllib.load(open('pyproject.toml', 'rb'))['project']; \
-deps = project['dependencies'] + project['optional-dependencies']['postgres']; \
-subprocess.check_call([sys.executable, '-m', 'pip', 'install', *deps])"
+# Dependencies first, pinned with their hashes by requirements.lock (`make lock` regenerates it
+# from pyproject.toml: the runtime dependencies and the postgres extra, for Python 3.11 on
+# Linux), so that a code change does not reinstall them and every build gets the same ones.
+# Every dependency ships manylinux wheels: no compiler is needed.
+COPY requirements.lock ./
+RUN pip install --require-hashes --only-binary=:all: -r requirements.lock
 
 # The package itself (installs the `hailfleet` command); the source is removed afterwards so
 # that nothing in /app shadows the installed package.
+COPY pyproject.toml README.md ./
 COPY app/ app/
 COPY sim_client/ sim_client/
 COPY migrations/ migrations/
-RUN pip install --no-deps . && rm -rf build ./*.egg-info app sim_client migrations \
+RUN pip install --no-deps . && rm -rf build ./*.egg-info app sim_client migrations requirements.lock \
  && python -c "import app.migrate as m; assert (m.MIGRATIONS / 'env.py').is_file(), m.MIGRATIONS"
 
 RUN useradd --system --uid 10001 --home-dir /app --shell /usr/sbin/nologin hailfleet \

@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 RUNTIME := $(VENV)/.runtime
 
-.PHONY: test lint typecheck pytest demo serve bench bench-ingest bench-sim bench-load clean
+.PHONY: test lint typecheck pytest demo serve bench bench-ingest bench-sim bench-load lock clean
 
 $(STAMP): pyproject.toml
 	@echo "make: installing hailfleet and its development tools into $(VENV) (first run: a minute or two)"
@@ -58,6 +58,12 @@ bench-sim: $(STAMP)
 # database; prints the figures and the p99 targets, exits 0 whatever they are.
 bench-load: $(STAMP)
 	$(BIN)/python bench/load.py
+
+# The image's pinned dependencies (runtime and the postgres extra, with hashes): run after a
+# change to pyproject.toml's dependencies; tests/test_packaging.py says when it is due.
+lock: $(STAMP)
+	$(BIN)/pip-compile --quiet --generate-hashes --extra postgres --strip-extras \
+	  --no-emit-index-url --no-emit-find-links --output-file requirements.lock pyproject.toml
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis
