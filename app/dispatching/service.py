@@ -30,6 +30,7 @@ from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, replace
 from functools import lru_cache
+from typing import TypeGuard
 
 import numpy as np
 import numpy.typing as npt
@@ -97,6 +98,15 @@ _PROBE_S = 0.1
 def _owner() -> str:
     """Who claims: this process, ``host:pid`` (asked at each claim: a forked child is another)."""
     return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _standing(plan: PlanRow | None, store: Store) -> TypeGuard[PlanRow]:
+    """Whether `plan` is made and stands for the fleet `store` holds (no replan due)."""
+    return (
+        plan is not None
+        and plan.status == "done"
+        and not replan_due(plan.n_vehicles, store.placed_count())
+    )
 
 
 def _abandoned(plan: PlanRow, now: float) -> bool:
@@ -350,11 +360,7 @@ class Dispatcher:
                 network_id, net = store.current_network()
                 horizon = self.current_horizon(store)
                 plan = store.plan(network_id, horizon)
-                if (
-                    plan is not None
-                    and plan.status == "done"
-                    and not replan_due(plan.n_vehicles, store.placed_count())
-                ):
+                if _standing(plan, store):
                     return Current(plan, network_id, net, horizon)
             with self.stores.plan_lock(network_id, horizon) as held:
                 if not held:
@@ -409,11 +415,7 @@ class Dispatcher:
                 network_id, _net = store.current_network()
                 horizon = self.current_horizon(store)
                 plan = store.plan(network_id, horizon)
-                if (
-                    plan is not None
-                    and plan.status == "done"
-                    and not replan_due(plan.n_vehicles, store.placed_count())
-                ):
+                if _standing(plan, store):
                     return
             if (
                 plan is not None
@@ -586,9 +588,7 @@ class Dispatcher:
             network_id, net = store.current_network()
             horizon = self.current_horizon(store)
             plan = store.plan(network_id, horizon)
-            if plan is None or plan.status != "done":
-                return None
-            if replan_due(plan.n_vehicles, store.placed_count()):
+            if not _standing(plan, store):
                 return None
             if assign and _stale(store.state(), horizon):
                 return None
