@@ -6,11 +6,13 @@ is loaded once; a horizon's plan is computed once across them; and the repositor
 from __future__ import annotations
 
 import asyncio
+import json
 import multiprocessing
 import os
 import threading
+import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from multiprocessing.queues import Queue
 from multiprocessing.synchronize import Barrier
 from pathlib import Path
@@ -20,6 +22,7 @@ import httpx
 import pytest
 from sqlalchemy import create_engine, func, select, text
 from sqlalchemy.engine import make_url
+from websockets.sync.client import ClientConnection, connect
 
 from app.models import NetworkRecord, PlanRecord, ServiceState
 from tests.conftest import ADMIN, PG_ENV, _admin_exec
@@ -196,6 +199,81 @@ def test_two_served_replicas_share_one_postgres_database(
             assert r.status_code == 200, r.text
             orders.append(r.json())
         assert orders[0] == orders[1]
+    finally:
+        for srv in servers:
+            srv.kill()
+
+
+def _next(ws: ClientConnection, until: Callable[[dict[str, Any]], bool]) -> dict[str, Any]:
+    """The first message of `ws` for which `until` holds (the stream may send others first)."""
+    deadline = time.monotonic() + 30.0
+    while True:
+        message = json.loads(ws.recv(timeout=max(0.1, deadline - time.monotonic())))
+        if until(message):
+            return message
+
+
+@pytest.mark.timeout(240)
+def test_each_replica_s_websockets_follow_changes_made_through_the_other(
+    empty_postgres_url: str, tmp_path: Path
+) -> None:
+    """A batch accepted by replica A reaches the dashboard stream and the vehicle's order
+    stream held open on replica B (through the database, no broker), within the streams'
+    polling interval and a plan's computation; the delays are printed (``-s``)."""
+    servers = []
+    for i in range(2):  # one after the other: the second finds the database migrated
+        srv = Server(empty_postgres_url, ADMIN, log_dir=tmp_path / f"replica-{i}")
+        srv.log_dir.mkdir()
+        servers.append(srv.start())
+    a, b = servers
+    try:
+        with httpx.Client(base_url=a.url, timeout=TIMEOUT, trust_env=False) as http:
+            r = http.post("/v1/vehicles", json={"name": "crossing"}, headers=a.admin)
+            assert r.status_code == 201, r.text
+            vid, token = r.json()["id"], r.json()["token"]
+            auth = {"Authorization": f"Bearer {token}"}
+            node = http.get("/v1/network", headers=a.admin).json()["nodes"][2]["id"]
+            status = {"node": node, "state": "free", "time": 5.0}
+            r = http.post(
+                f"/v1/vehicles/{vid}/observations",
+                json={"seq": 1, "event_time": 5.0, "status": status},
+                headers=auth,
+            )
+            assert r.status_code == 200, r.text
+
+            ws_base = b.url.replace("http://", "ws://")
+            with (
+                connect(f"{ws_base}/v1/stream", additional_headers=b.admin) as dashboard,
+                connect(
+                    f"{ws_base}/v1/vehicles/{vid}/assignments", additional_headers=auth
+                ) as orders,
+            ):
+                snapshot = json.loads(dashboard.recv(timeout=30.0))
+                first = json.loads(orders.recv(timeout=30.0))
+                assert snapshot["type"] == "snapshot" and first["horizon"] == 0
+                # Through A: the one shuttle's clock into the next horizon (a new plan, a
+                # new order for it).
+                later = 5.0 + float(first["horizon_end"])
+                status = {"node": node, "state": "free", "time": later}
+                sent = time.monotonic()
+                r = http.post(
+                    f"/v1/vehicles/{vid}/observations",
+                    json={"seq": 2, "event_time": later, "status": status},
+                    headers=auth,
+                )
+                assert r.status_code == 200, r.text
+                acked = time.monotonic()
+                update = _next(dashboard, lambda m: m["clock"] >= later)
+                seen_on_dashboard = time.monotonic()
+                order = _next(orders, lambda m: m["horizon"] == first["horizon"] + 1)
+                seen_by_vehicle = time.monotonic()
+        assert update["type"] == "update" and update["plan"]["horizon"] == 1
+        assert order["version"] > first["version"]
+        print(
+            f"replica B saw replica A's batch (acknowledged in {1e3 * (acked - sent):.0f} ms): "
+            f"dashboard stream after {1e3 * (seen_on_dashboard - acked):.0f} ms, "
+            f"vehicle's order stream after {1e3 * (seen_by_vehicle - acked):.0f} ms"
+        )
     finally:
         for srv in servers:
             srv.kill()
