@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -227,18 +228,45 @@ def _db(args: argparse.Namespace) -> int:
             conn = session.connection(execution_options={"isolation_level": "REPEATABLE READ"})
             if not args.check:
                 conn.exec_driver_sql("LOCK TABLE batches IN SHARE MODE")
-        result = rebuild(
-            LogStore(session, settings.route_links),
-            settings.horizon_s,
-            fix=not args.check,
-            half_life_s=settings.half_life_s,
-        )
+        log = LogStore(session, settings.route_links)
+        with _replay_progress(log.batch_count(), quiet=args.quiet) as advance:
+            result = rebuild(
+                log,
+                settings.horizon_s,
+                fix=not args.check,
+                half_life_s=settings.half_life_s,
+                progress=advance,
+            )
     engine.dispose()
     for line in result.differences:
         print(line)
     verb = "differ from" if args.check else "were rewritten from"
     print(f"replayed {result.batches} batches; {len(result.differences)} statistics {verb} the log")
     return 1 if (args.check and result.differences) else 0
+
+
+@contextmanager
+def _replay_progress(total: int, *, quiet: bool) -> Iterator[Callable[[], None] | None]:
+    """A progress bar on stderr for replaying `total` batches; none when quiet, when stderr is
+    not a terminal, or for a small log."""
+    if quiet or total < 10_000 or not sys.stderr.isatty():
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    columns = ("{task.description}", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("replaying the log", total=total)
+        done = 0
+
+        def advance() -> None:
+            nonlocal done
+            done += 1
+            if done % 1000 == 0 or done == total:
+                bar.update(task, completed=done)
+
+        yield advance
 
 
 def _openapi(args: argparse.Namespace) -> int:
@@ -281,6 +309,7 @@ def _parser() -> argparse.ArgumentParser:
     down.set_defaults(func=_db)
     rb = db_sub.add_parser("rebuild", help="recompute the posteriors from the event log")
     rb.add_argument("--check", action="store_true", help="only report differences (exit 1)")
+    rb.add_argument("--quiet", action="store_true", help="no progress bar")
     rb.set_defaults(func=_db)
 
     spec = sub.add_parser("openapi", help="write the OpenAPI document")
@@ -338,9 +367,21 @@ def _version() -> str:
 
 def run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     """Parse `argv` and run the chosen command; bad input is exit status 2 with a message."""
+    from pydantic import ValidationError
+
     args = parser.parse_args(argv)
     try:
         status: int = args.func(args)
+    except ValidationError as exc:
+        if exc.title != "Settings":
+            print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+            return 2
+        for error in exc.errors(include_url=False):
+            field = ".".join(str(part) for part in error["loc"])
+            where = f"HAILFLEET_{field.upper()}: " if field else ""
+            message = str(error["msg"]).removeprefix("Value error, ")
+            print(f"{parser.prog}: error: {where}{message}", file=sys.stderr)
+        return 2
     except (ValueError, OSError) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2

@@ -110,6 +110,12 @@ class Settings(BaseSettings):
     @model_validator(mode="after")
     def _distinct_tokens(self) -> Settings:
         viewer = self.viewer_token
+        for name, token in (("admin_token", self.admin_token), ("viewer_token", viewer)):
+            if token is not None and not token.get_secret_value().strip():
+                raise ValueError(
+                    f"{name} is empty: set HAILFLEET_{name.upper()} to a secret, or unset it"
+                    + (" (a random one is made)" if name == "admin_token" else " (no viewer)")
+                )
         if viewer is not None and viewer.get_secret_value() == self.admin_token.get_secret_value():
             raise ValueError("viewer_token must differ from admin_token")
         return self

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import socket
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +88,36 @@ def test_several_workers_need_a_shared_admin_token(
     assert err.count("\n") == 1 and "HAILFLEET_ADMIN_TOKEN" in err
 
 
+@pytest.mark.parametrize("workers", ["1", "2"])
+@pytest.mark.parametrize("token", ["", "  "])
+def test_an_empty_admin_token_is_refused_in_one_line(
+    workers: str,
+    token: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    db = tmp_path / "hailfleet.db"
+    _serve_env(monkeypatch, f"sqlite:///{db}", token)
+    assert cli.main(["serve", "--workers", workers, "--port", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "admin_token is empty" in err and "HAILFLEET_ADMIN_TOKEN" in err
+    assert not db.exists()
+
+
+def test_each_bad_setting_is_one_line_naming_its_variable(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _serve_env(monkeypatch, f"sqlite:///{tmp_path / 'hailfleet.db'}", "shared")
+    monkeypatch.setenv("HAILFLEET_HORIZON_S", "-3")
+    monkeypatch.setenv("HAILFLEET_PLANNER", "best")
+    assert cli.main(["db", "rebuild", "--check"]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 2
+    assert any(line.startswith("hailfleet: error: HAILFLEET_PLANNER: ") for line in lines)
+    assert any("HAILFLEET_HORIZON_S: Input should be greater than 0" in line for line in lines)
+
+
 def test_a_taken_port_is_refused_before_the_database_is_made(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -140,3 +171,17 @@ def test_the_demo_refuses_a_taken_port_before_it_starts_anything(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"127.0.0.1:{port} is taken" in err
     assert not (tmp_path / ".demo").exists()
+
+
+def test_a_long_replay_shows_progress_on_a_terminal_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    with cli._replay_progress(50_000, quiet=False) as advance:
+        assert advance is None  # stderr is captured: not a terminal
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    with cli._replay_progress(50_000, quiet=True) as advance:
+        assert advance is None
+    with cli._replay_progress(100, quiet=False) as advance:
+        assert advance is None  # too small a log to bother
+    with cli._replay_progress(50_000, quiet=False) as advance:
+        assert advance is not None
+        for _ in range(50_000):
+            advance()

@@ -9,7 +9,7 @@ node watermarks are compared too.  With a half-life the forgetting sums are inte
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from app.engine import Network
@@ -77,7 +77,12 @@ class _Replay:
 
 
 def _replay(
-    log: LogStore, network_id: int, net: Network, horizon_s: float, forgetting: Forgetting | None
+    log: LogStore,
+    network_id: int,
+    net: Network,
+    horizon_s: float,
+    forgetting: Forgetting | None,
+    progress: Callable[[], None] | None = None,
 ) -> _Replay:
     out = _Replay()
     # In log order: the order ingest applied them in (node windows are counted against the
@@ -96,6 +101,8 @@ def _replay(
         for i, last in d.link_last_us.items():
             out.link_last[i] = max(out.link_last.get(i, -1), last)
         out.batches += 1
+        if progress is not None:
+            progress()
     return out
 
 
@@ -120,12 +127,18 @@ def resum_forgetting(log: LogStore, horizon_s: float, half_life_s: float | None)
 
 
 def rebuild(
-    log: LogStore, horizon_s: float, *, fix: bool, half_life_s: float | None = None
+    log: LogStore,
+    horizon_s: float,
+    *,
+    fix: bool,
+    half_life_s: float | None = None,
+    progress: Callable[[], None] | None = None,
 ) -> Rebuild:
     """Replay the log in order; report (and with `fix`, overwrite) differing statistics.
 
     `half_life_s` is the service's setting: the forgetting sums are compared with those it
-    implies (none when None), and the half-life they were summed with with it.
+    implies (none when None), and the half-life they were summed with with it.  `progress`,
+    if given, is called once per batch replayed (:meth:`LogStore.batch_count` in all).
     """
     out = Rebuild()
     forgetting = forgetting_of(half_life_s)
@@ -137,7 +150,7 @@ def rebuild(
         if fix:
             log.set_half_life(half_life_s)
     for network_id, net in log.networks():
-        r = _replay(log, network_id, net, horizon_s, forgetting)
+        r = _replay(log, network_id, net, horizon_s, forgetting, progress)
         out.batches += r.batches
         links = {i: (r.ped[i], r.win[i], r.link_last.get(i, -1)) for i in range(net.n_links)}
         _reconcile(log, out, network_id, "link", net.link_ids, links, fix=fix)

@@ -11,7 +11,7 @@ import json
 from collections.abc import Iterator, Mapping
 from typing import Literal
 
-from sqlalchemy import delete, select, update
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
 from app.engine import Network
@@ -66,6 +66,10 @@ class LogStore:
         them in)."""
         query = select(Batch.body).where(Batch.network_id == network_id).order_by(Batch.id)
         yield from self.session.scalars(query)
+
+    def batch_count(self) -> int:
+        """How many batches the log holds, of every network."""
+        return int(self.session.scalar(select(func.count()).select_from(Batch)) or 0)
 
     def rows(self, table: StatTable, network_id: int) -> dict[int, tuple[int, ...]]:
         """The network's stored rows of `table`, by index."""

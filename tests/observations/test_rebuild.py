@@ -93,6 +93,17 @@ def test_random_batches_rebuild_to_the_stored_posteriors(
     result = _rebuild(database_url, settings)
     assert result.batches == len(accepted)
     assert result.differences == []
+    # What `hailfleet db rebuild` shows its progress by: one call per batch, of the count.
+    engine = create_db_engine(database_url)
+    calls: list[None] = []
+    try:
+        with create_session_factory(engine).begin() as session:
+            log_store = LogStore(session, settings.route_links)
+            assert log_store.batch_count() == len(accepted)
+            rebuild(log_store, settings.horizon_s, fix=False, progress=lambda: calls.append(None))
+    finally:
+        engine.dispose()
+    assert len(calls) == len(accepted)
 
 
 _link_item = st.fixed_dictionaries(
