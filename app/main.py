@@ -16,13 +16,14 @@ from app import migrate
 from app.dashboard.endpoints import page_router as dashboard_page_router
 from app.dashboard.endpoints import router as dashboard_router
 from app.dispatching.endpoints import router as dispatch_router
+from app.docs_assets.endpoints import router as docs_router
 from app.errors import install_error_handlers
 from app.network.endpoints import router as network_router
 from app.network.service import load_network
 from app.observability import BodyLimitMiddleware, MetricsMiddleware
 from app.observations.endpoints import router as observations_router
 from app.observations.rebuild import resum_forgetting
-from app.openapi_access import open_the_reads
+from app.openapi_access import document_validation_errors, open_the_reads
 from app.runtime import Runtime
 from app.scenarios import paper_campus_network_data
 from app.settings import Settings
@@ -30,9 +31,29 @@ from app.store.log import LogStore
 from app.streams.endpoints import router as streams_router
 from app.vehicles.endpoints import router as vehicles_router
 
-__all__ = ["create_app"]
+__all__ = ["SERVERS", "create_app"]
 
 log = logging.getLogger("hailfleet")
+
+SERVERS = [
+    {
+        "url": "/",
+        "description": "this service: relative to where the document was read from (a client "
+        "generator's base URL is the service's origin, e.g. that of `hailfleet serve`)",
+    }
+]
+"""The OpenAPI document's ``servers``.  Relative, so that the committed document holds for
+every deployment; behind a proxy that mounts the service under a path (uvicorn's
+``--root-path``), FastAPI lists that path first when it serves the document."""
+
+_METRICS_EXAMPLE = """\
+# HELP hailfleet_requests_total HTTP requests
+# TYPE hailfleet_requests_total counter
+hailfleet_requests_total{method="GET",route="/v1/plan",status="200"} 12.0
+# HELP hailfleet_observations_ingested_total Observations accepted
+# TYPE hailfleet_observations_ingested_total counter
+hailfleet_observations_ingested_total 4.0
+"""
 
 
 def _load_default_network(runtime: Runtime) -> None:
@@ -99,6 +120,10 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
             "`/v1/vehicles/{vehicle_id}/assignments` (a vehicle's orders) and `/v1/stream` "
             "(posteriors and plan, for dashboards); see docs/integration.md."
         ),
+        servers=[dict(server) for server in SERVERS],
+        # Served by app.docs_assets from the package itself (no CDN): they work offline.
+        docs_url=None,
+        redoc_url=None,
         lifespan=lifespan,
     )
     app.state.runtime = runtime
@@ -106,6 +131,7 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
             spec = FastAPI.openapi(app)  # builds and keeps app.openapi_schema
+            document_validation_errors(spec)
             if settings.open_reads:
                 open_the_reads(spec, app.routes)
             return spec
@@ -120,15 +146,28 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
     app.include_router(streams_router)
     app.include_router(dashboard_router)
     app.include_router(dashboard_page_router)
+    app.include_router(docs_router)
 
-    @app.get("/healthz", tags=["operations"])
+    @app.get(
+        "/healthz",
+        tags=["operations"],
+        summary="Liveness",
+        responses={200: {"content": {"application/json": {"example": {"status": "ok"}}}}},
+    )
     def healthz() -> dict[str, str]:
-        """Liveness: the process answers."""
+        """Liveness: the process answers (it reads no database)."""
         return {"status": "ok"}
 
-    @app.get("/metrics", tags=["operations"], response_class=PlainTextResponse)
+    @app.get(
+        "/metrics",
+        tags=["operations"],
+        summary="Prometheus metrics",
+        response_class=PlainTextResponse,
+        responses={200: {"content": {"text/plain": {"example": _METRICS_EXAMPLE}}}},
+    )
     def read_metrics() -> PlainTextResponse:
-        """Prometheus metrics."""
+        """Prometheus metrics in the text exposition format: requests by method, route and
+        status, their latency, the observations accepted and the time each plan took."""
         return PlainTextResponse(generate_latest(metrics.registry), media_type=CONTENT_TYPE_LATEST)
 
     @app.get("/", include_in_schema=False)

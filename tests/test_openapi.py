@@ -23,22 +23,24 @@ STALE = "openapi/openapi.json is stale: run `hailfleet openapi` and commit the r
 # The error statuses each operation may answer with, as its router's `responses=` declares:
 # 401 no token or an unknown one (reads too, unless `open_reads` is on), 403 a known token
 # without the right (another vehicle's, a vehicle's or the viewer's on admin operations), 404
-# unknown vehicle or node, 409 a reused `seq`, 413 a body over the limit, 422 any invalid
-# input, 503 no turn at the database writer (or no pooled connection) in time.
+# unknown vehicle or node, 409 a reused `seq`, 413 a body over the limit, 503 no turn at the
+# database writer (or no pooled connection) in time; 422 an invalid input, only where there is
+# one that can be (a body or a parameter; not a plain string in the path): see
+# tests/test_openapi_quality.py.
 ERRORS: dict[str, set[int]] = {
     "GET /healthz": set(),
     "GET /metrics": set(),
-    "GET /v1/network": {401, 422},
+    "GET /v1/network": {401},
     "PUT /v1/network": {401, 403, 413, 422, 503},
-    "GET /v1/vehicles": {401, 422},
+    "GET /v1/vehicles": {401},
     "POST /v1/vehicles": {401, 403, 413, 422, 503},
     "POST /v1/vehicles/{vehicle_id}/observations": {401, 403, 404, 409, 413, 422, 503},
-    "GET /v1/vehicles/{vehicle_id}/assignment": {401, 403, 404, 422, 503},
-    "GET /v1/plan": {401, 422, 503},
-    "GET /v1/posteriors/links": {401, 422},
-    "GET /v1/posteriors/nodes": {401, 422},
+    "GET /v1/vehicles/{vehicle_id}/assignment": {401, 403, 404, 503},
+    "GET /v1/plan": {401, 503},
+    "GET /v1/posteriors/links": {401},
+    "GET /v1/posteriors/nodes": {401},
     "GET /v1/nodes/{node_id}/forecast": {401, 404, 422},
-    "GET /v1/counters": {401, 422},
+    "GET /v1/counters": {401},
 }
 
 
@@ -84,7 +86,7 @@ def test_every_operation_lists_its_error_responses() -> None:
             needed = {401} if op.get("security") else set()
             if "requestBody" in op:
                 needed |= {413, 422}
-            if op.get("parameters"):
+            if any(p["in"] != "path" for p in op.get("parameters", [])):
                 needed |= {422}
             if any(p["in"] == "path" for p in op.get("parameters", [])):
                 needed |= {404}

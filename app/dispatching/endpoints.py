@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Path, Query
 
 from app.deps import (
     CurrentDep,
@@ -16,6 +16,7 @@ from app.deps import (
 )
 from app.dispatching import counters
 from app.dispatching.schemas import (
+    ASSIGNMENT_EXAMPLES,
     AssignmentPublic,
     CounterPublic,
     ForecastPublic,
@@ -24,7 +25,7 @@ from app.dispatching.schemas import (
     PlanPublic,
 )
 from app.dispatching.service import Dispatcher
-from app.errors import Forbidden, NotFound, Unauthorized, Unavailable, responses
+from app.errors import Forbidden, Invalid, NotFound, Unauthorized, Unavailable, responses
 
 router = APIRouter(prefix="/v1", tags=["dispatch"])
 
@@ -35,8 +36,12 @@ router = APIRouter(prefix="/v1", tags=["dispatch"])
 
 @router.get(
     "/vehicles/{vehicle_id}/assignment",
+    summary="Read a vehicle's order",
     response_model=AssignmentPublic,
-    responses=responses(Unauthorized, Forbidden, NotFound, Unavailable),
+    responses={
+        200: {"content": {"application/json": {"examples": ASSIGNMENT_EXAMPLES}}},
+        **responses(Unauthorized, Forbidden, NotFound, Unavailable),
+    },
 )
 def read_assignment(
     vehicle_id: VehicleIdDep,
@@ -44,11 +49,20 @@ def read_assignment(
     store: ReadStoreDep,
     runtime: RuntimeDep,
 ) -> AssignmentPublic:
-    """The vehicle's current order: wait at a node, drive a route, or serve."""
+    """The vehicle's current order (its own token): wait at a node, drive a route, or serve.
+
+    The plan and the orders are brought up to date first. The same order is pushed on the
+    WebSocket `/v1/vehicles/{vehicle_id}/assignments` whenever it changes.
+    """
     return Dispatcher(runtime).assignment(store, current, vehicle_id)
 
 
-@router.get("/plan", response_model=PlanPublic, responses=responses(Unauthorized, Unavailable))
+@router.get(
+    "/plan",
+    summary="Read the current plan",
+    response_model=PlanPublic,
+    responses=responses(Unauthorized, Unavailable),
+)
 def read_plan(
     _reader: ReaderDep,
     current: PlanDep,
@@ -60,7 +74,10 @@ def read_plan(
 
 
 @router.get(
-    "/posteriors/links", response_model=list[LinkPosteriorPublic], responses=responses(Unauthorized)
+    "/posteriors/links",
+    summary="Read the links' posteriors",
+    response_model=list[LinkPosteriorPublic],
+    responses=responses(Unauthorized),
 )
 def read_link_posteriors(
     _reader: ReaderDep, store: ReadStoreDep, runtime: RuntimeDep
@@ -70,7 +87,10 @@ def read_link_posteriors(
 
 
 @router.get(
-    "/posteriors/nodes", response_model=list[NodePosteriorPublic], responses=responses(Unauthorized)
+    "/posteriors/nodes",
+    summary="Read the nodes' posteriors",
+    response_model=list[NodePosteriorPublic],
+    responses=responses(Unauthorized),
 )
 def read_node_posteriors(
     _reader: ReaderDep, store: ReadStoreDep, runtime: RuntimeDep
@@ -81,21 +101,35 @@ def read_node_posteriors(
 
 @router.get(
     "/nodes/{node_id}/forecast",
+    summary="Forecast a node's customers",
     response_model=ForecastPublic,
-    responses=responses(Unauthorized, NotFound),
+    responses=responses(
+        Unauthorized,
+        NotFound("no node 'n99'", field="node_id"),
+        Invalid("max_count: Input should be less than or equal to 1000", field="max_count"),
+    ),
 )
 def read_forecast(
-    node_id: str,
+    node_id: Annotated[str, Path(description="a node id of the network", examples=["n00"])],
     _reader: ReaderDep,
     store: ReadStoreDep,
     runtime: RuntimeDep,
-    max_count: Annotated[int, Query(ge=0, le=1000)] = 20,
+    max_count: Annotated[
+        int,
+        Query(ge=0, le=1000, description="the pmf and cdf cover 0 .. max_count", examples=[20]),
+    ] = 20,
 ) -> ForecastPublic:
     """The node's predictive distribution of customers over one horizon."""
     return Dispatcher(runtime).forecast(store, node_id, max_count)
 
 
-@router.get("/counters", response_model=list[CounterPublic], responses=responses(Unauthorized))
+@router.get(
+    "/counters",
+    summary="Read the hails served",
+    response_model=list[CounterPublic],
+    responses=responses(Unauthorized),
+)
 def read_counters(_reader: ReaderDep, store: ReadStoreDep) -> list[CounterPublic]:
-    """Hails served per node and horizon."""
+    """Hails served on the current network per node and planning horizon, by horizon then
+    node."""
     return counters.hails(store)

@@ -8,6 +8,7 @@ from app.deps import CredentialsDep, as_vehicle, runtime_of
 from app.errors import (
     Conflict,
     Forbidden,
+    Invalid,
     NotFound,
     TooLarge,
     Unauthorized,
@@ -15,7 +16,7 @@ from app.errors import (
     responses,
 )
 from app.observations import service
-from app.observations.schemas import BatchAck, BatchCreate
+from app.observations.schemas import BATCH_EXAMPLES, BatchAck, BatchCreate
 from app.routing import DirectRoute
 from app.store import Store
 
@@ -24,8 +25,18 @@ router = APIRouter(prefix="/v1/vehicles", tags=["observations"], route_class=Dir
 
 @router.post(
     "/{vehicle_id}/observations",
+    summary="Report a batch of observations",
     response_model=BatchAck,
-    responses=responses(Unauthorized, Forbidden, NotFound, Conflict, TooLarge, Unavailable),
+    responses=responses(
+        Unauthorized,
+        Forbidden,
+        NotFound,
+        Conflict,
+        TooLarge,
+        Unavailable,
+        Invalid("link_counts[0].link: unknown link 'n00->n99'", field="link_counts[0].link"),
+    ),
+    openapi_extra={"requestBody": {"content": {"application/json": {"examples": BATCH_EXAMPLES}}}},
 )
 async def post_observations(
     vehicle_id: str,

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, ValidationError
 
 from app.vocabulary import VehicleState
 
 __all__ = [
+    "BATCH_EXAMPLES",
     "BatchAck",
     "BatchCreate",
     "DropoffIn",
@@ -19,18 +21,77 @@ __all__ = [
     "read_logged",
 ]
 
-_STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 _TIME = Field(ge=0.0, le=1e12, description="event time, seconds")
+
+# One report on the paper-campus network: a link driven, a wait, a pickup, the status after.
+_LINK_COUNT: dict[str, JsonValue] = {
+    "link": "n00->n01",
+    "pedestrians": 2,
+    "window_s": 14.5,
+    "time": 124.0,
+}
+_NODE_OBSERVATION: dict[str, JsonValue] = {
+    "node": "n00",
+    "non_customers": 1,
+    "window_s": 30.0,
+    "time": 110.0,
+}
+_PICKUP: dict[str, JsonValue] = {"node": "n01", "time": 125.0}
+_DROPOFF: dict[str, JsonValue] = {"node": "n07", "time": 139.0}
+_STATUS: dict[str, JsonValue] = {
+    "node": "n01",
+    "state": "serving",
+    "x": 147.02,
+    "y": -6.55,
+    "time": 125.0,
+}
+BATCH_EXAMPLES: dict[str, dict[str, Any]] = {
+    "report": {
+        "summary": "a link driven, a wait, a pickup and the status after",
+        "value": {
+            "seq": 1,
+            "event_time": 125.0,
+            "link_counts": [_LINK_COUNT],
+            "node_observations": [_NODE_OBSERVATION],
+            "pickups": [_PICKUP],
+            "status": _STATUS,
+        },
+    },
+    "dropoff": {
+        "summary": "a customer dropped off: free again",
+        "value": {
+            "seq": 2,
+            "event_time": 140.0,
+            "dropoffs": [_DROPOFF],
+            "status": {"node": "n07", "state": "free", "time": 140.0},
+        },
+    },
+    "status": {
+        "summary": "a status alone (where the vehicle is, and free)",
+        "value": {
+            "seq": 3,
+            "event_time": 150.0,
+            "status": {"node": "n07", "state": "free", "time": 150.0},
+        },
+    },
+}
+"""Named examples of :class:`BatchCreate` (the OpenAPI ``examples`` of its request body)."""
+
+
+def _strict(example: JsonValue) -> ConfigDict:
+    return ConfigDict(
+        extra="forbid", strict=True, allow_inf_nan=False, json_schema_extra={"examples": [example]}
+    )
 
 
 class LinkCountIn(BaseModel):
     """Pedestrians who entered a link while the vehicle traversed it (moving observer)."""
 
-    model_config = _STRICT
+    model_config = _strict(_LINK_COUNT)
 
-    link: str = Field(min_length=1, max_length=140)
-    pedestrians: int = Field(ge=0, le=100_000)
-    window_s: float = Field(gt=0.0, le=86_400.0)
+    link: str = Field(min_length=1, max_length=140, description="a link id of the network")
+    pedestrians: int = Field(ge=0, le=100_000, description="pedestrians counted")
+    window_s: float = Field(gt=0.0, le=86_400.0, description="seconds spent on the link")
     time: float = _TIME
 
 
@@ -43,48 +104,52 @@ class NodeObservationIn(BaseModel):
     before it), so report promptly and in event-time order.
     """
 
-    model_config = _STRICT
+    model_config = _strict(_NODE_OBSERVATION)
 
-    node: str = Field(min_length=1, max_length=64)
-    non_customers: int = Field(ge=0, le=100_000)
-    window_s: float = Field(gt=0.0, le=86_400.0)
+    node: str = Field(min_length=1, max_length=64, description="a node id of the network")
+    non_customers: int = Field(ge=0, le=100_000, description="pedestrians who did not hail")
+    window_s: float = Field(gt=0.0, le=86_400.0, description="seconds watched, up to `time`")
     time: float = _TIME
 
 
 class PickupIn(BaseModel):
     """A hail served: a customer picked up at a node."""
 
-    model_config = _STRICT
+    model_config = _strict(_PICKUP)
 
-    node: str = Field(min_length=1, max_length=64)
+    node: str = Field(min_length=1, max_length=64, description="a node id of the network")
     time: float = _TIME
 
 
 class DropoffIn(BaseModel):
-    model_config = _STRICT
+    """A customer dropped off at a node: the vehicle is free again."""
 
-    node: str = Field(min_length=1, max_length=64)
+    model_config = _strict(_DROPOFF)
+
+    node: str = Field(min_length=1, max_length=64, description="a node id of the network")
     time: float = _TIME
 
 
 class StatusIn(BaseModel):
     """Where the vehicle is and whether it is free."""
 
-    model_config = _STRICT
+    model_config = _strict(_STATUS)
 
-    node: str = Field(min_length=1, max_length=64)
-    state: VehicleState
-    x: float | None = Field(None, ge=-1e7, le=1e7)
-    y: float | None = Field(None, ge=-1e7, le=1e7)
+    node: str = Field(min_length=1, max_length=64, description="the node it is at")
+    state: VehicleState = Field(description="`free` to be hailed, or `serving` a customer")
+    x: float | None = Field(None, ge=-1e7, le=1e7, description="position in metres, if known")
+    y: float | None = Field(None, ge=-1e7, le=1e7, description="position in metres, if known")
     time: float = _TIME
 
 
 class BatchCreate(BaseModel):
     """One report of a shuttle; `seq` makes retries safe (same number, same body: counted once)."""
 
-    model_config = _STRICT
+    model_config = _strict(BATCH_EXAMPLES["report"]["value"])
 
-    seq: int = Field(ge=1, le=2**53)
+    seq: int = Field(
+        ge=1, le=2**53, description="the vehicle's number for this report: a retry repeats it"
+    )
     event_time: float = _TIME
     link_counts: list[LinkCountIn] = Field(default_factory=list, max_length=100_000)
     node_observations: list[NodeObservationIn] = Field(default_factory=list, max_length=100_000)
@@ -110,7 +175,17 @@ def read_logged(text: str) -> BatchCreate:
 
 
 class BatchAck(BaseModel):
+    """A batch accepted (now, or before: a retry)."""
+
+    model_config = ConfigDict(
+        json_schema_extra={
+            "examples": [{"seq": 1, "duplicate": False, "observations": 4, "clock": 125.0}]
+        }
+    )
+
     seq: int
     duplicate: bool = Field(description="true when this batch had already been accepted")
-    observations: int
+    observations: int = Field(
+        description="link counts, node observations, pickups, drop-offs and status in the batch"
+    )
     clock: float = Field(description="the service's event-time clock after this batch")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import AdminDep, ReaderDep, ReadStoreDep, RuntimeDep
-from app.errors import Forbidden, TooLarge, Unauthorized, Unavailable, responses
+from app.errors import Forbidden, Invalid, TooLarge, Unauthorized, Unavailable, responses
 from app.routing import JsonRoute
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleCreated, VehiclePublic
@@ -16,8 +16,15 @@ router = APIRouter(prefix="/v1/vehicles", tags=["vehicles"], route_class=JsonRou
 @router.post(
     "",
     status_code=201,
+    summary="Register a shuttle (admin)",
     response_model=VehicleCreated,
-    responses=responses(Unauthorized, Forbidden, TooLarge, Unavailable),
+    responses=responses(
+        Unauthorized,
+        Forbidden,
+        TooLarge,
+        Unavailable,
+        Invalid("name: String should have at least 1 character", field="name"),
+    ),
 )
 async def register_vehicle(
     body: VehicleCreate, _admin: AdminDep, runtime: RuntimeDep
@@ -26,7 +33,12 @@ async def register_vehicle(
     return await runtime.group_commit.run(lambda store: service.register(store, body.name))
 
 
-@router.get("", response_model=list[VehiclePublic], responses=responses(Unauthorized))
+@router.get(
+    "",
+    summary="List the vehicles",
+    response_model=list[VehiclePublic],
+    responses=responses(Unauthorized),
+)
 def read_fleet(_reader: ReaderDep, store: ReadStoreDep) -> list[VehiclePublic]:
-    """Every vehicle's last reported state."""
+    """Every vehicle's last reported state, by id."""
     return service.fleet(store)
