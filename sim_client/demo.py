@@ -19,25 +19,33 @@ from pathlib import Path
 
 import httpx
 
+from app.engine import PLANNERS
+from app.engine._validation import positive_float
 from app.settings import DEFAULT_PLANNER
 from sim_client.options import DispatchOptions
 from sim_client.run import run_episode
+from sim_client.scenarios import SCENARIOS
 
 __all__ = ["demo"]
 
 
-def _wait_healthy(url: str, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
+def _wait_healthy(url: str, proc: subprocess.Popen[bytes], timeout_s: float, log: Path) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            raise RuntimeError(f"hailfleet serve exited with status {proc.returncode}")
+            raise ChildProcessError(
+                f"hailfleet serve exited with status {proc.returncode} before it answered; "
+                f"its log: {log}"
+            )
         try:
             if httpx.get(f"{url}/healthz", timeout=1.0, trust_env=False).status_code == 200:
                 return
         except httpx.TransportError:
             pass
         time.sleep(0.2)
-    raise RuntimeError(f"hailfleet serve did not answer on {url} within {timeout_s:.0f} s")
+    raise ChildProcessError(
+        f"hailfleet serve did not answer on {url} within {timeout_s:.0f} s; its log: {log}"
+    )
 
 
 def _refuse_taken_port(port: int) -> None:
@@ -61,6 +69,7 @@ def demo(
     directory: str | Path = ".demo",
     stay: bool = True,
     options: DispatchOptions | None = None,
+    progress: bool = False,
 ) -> int:
     """Run the demo; returns the exit status.
 
@@ -81,7 +90,22 @@ def demo(
     options : DispatchOptions, optional
         Eta, the prior and the sensors, for the service (as ``HAILFLEET_*`` variables) and
         the fleet alike; by default the service's own defaults and the paper's sensors.
+    progress : bool, default False
+        Show a bar of simulated time on stderr while the episode plays.
+
+    Raises
+    ------
+    ValueError
+        If the port is taken or an argument is out of range (before anything starts).
+    ChildProcessError
+        If the service does not start.
     """
+    if planner not in PLANNERS or planner == "oracle":
+        choices = [p for p in PLANNERS if p != "oracle"]
+        raise ValueError(f"planner: the service plans with one of {choices}, not {planner!r}")
+    if scenario not in SCENARIOS:
+        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {scenario!r}")
+    positive_float(speed, "speed")
     _refuse_taken_port(port)
     work = Path(directory)
     shutil.rmtree(work, ignore_errors=True)
@@ -112,7 +136,7 @@ def demo(
     with (work / "service.log").open("wb") as log:
         proc = subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
-            _wait_healthy(url, proc, 60.0)
+            _wait_healthy(url, proc, 60.0, work / "service.log")
             print(f"Dashboard: {dashboard}", flush=True)
             print(f"(admin token {token}; service log {work / 'service.log'})", flush=True)
             print(f"Playing one simulated hour of {scenario} at {speed:g}x real time ...")
@@ -124,6 +148,7 @@ def demo(
                 admin_token=token,
                 speed=speed,
                 options=opts,
+                progress=progress,
             )
             print(
                 f"Done: {result.served} of {result.customers} customers served "

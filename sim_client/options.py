@@ -5,22 +5,31 @@
 settings (:meth:`DispatchOptions.settings` for the in-process dispatcher,
 :meth:`DispatchOptions.environment` for a ``hailfleet serve`` child) and the prior the world's
 stationary counter starts from (:meth:`DispatchOptions.prior`), so the two can never disagree.
+
+The long commands share ``--quiet`` too (:func:`add_progress_argument`): their progress bars
+go to stderr, and only when it is a terminal (:func:`show_progress`).
+
+This module imports only the standard library when loaded (the engine when a prior is asked
+for), so that ``hailfleet-sim --help`` can build every parser at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import dataclass
-from typing import Any
+from typing import IO, TYPE_CHECKING, Any
 
-from app.engine import Network, Prior
-from app.engine._validation import positive_float
+if TYPE_CHECKING:
+    from app.engine import Network, Prior
 
-__all__ = ["DispatchOptions", "add_arguments"]
+__all__ = ["DispatchOptions", "add_arguments", "add_progress_argument", "show_progress"]
 
 
 def _positive(value: float | None, name: str) -> None:
     if value is not None:
+        from app.engine._validation import positive_float
+
         positive_float(value, name)
 
 
@@ -76,6 +85,8 @@ class DispatchOptions:
         :func:`app.engine.exploring_prior` derives (as the service does when
         ``HAILFLEET_PRIOR_LINK_ALPHA`` is unset)."""
         if self.prior_link_alpha is not None:
+            from app.engine import Prior
+
             return Prior(
                 self.prior_link_alpha,
                 self.prior_link_beta,
@@ -164,3 +175,45 @@ def add_arguments(parser: argparse.ArgumentParser, *, eta: bool = True) -> None:
         action="store_true",
         help="what-if: waiting vehicles also count pedestrians entering each outgoing link",
     )
+
+
+def add_progress_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--quiet``: no progress bar (there is none anyway when stderr is not a terminal).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        A long-running subcommand's parser.
+    """
+    parser.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress bar on stderr (there is none when stderr is not a terminal)",
+    )
+
+
+def show_progress(quiet: bool, stream: IO[str] | None = None) -> bool:
+    """Whether to draw a progress bar: not `quiet`, and `stream` (stderr) is a terminal.
+
+    Parameters
+    ----------
+    quiet : bool
+        ``--quiet`` as parsed.
+    stream : file, optional
+        Where the bar would go; :data:`sys.stderr` when omitted.
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> import io
+    >>> show_progress(False, io.StringIO())
+    False
+    """
+    out = sys.stderr if stream is None else stream
+    try:
+        return not quiet and out.isatty()
+    except ValueError:  # a closed stream
+        return False

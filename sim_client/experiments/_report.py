@@ -2,6 +2,12 @@
 
 Every statement is computed from the ``results.json`` document; where this reproduction ranks
 planners differently from the paper, the report says so under "Differences from the paper".
+
+A claim of the paper is checked by paired differences over runs (:func:`_resolution`): it
+*agrees* when every difference it rests on points the paper's way beyond two standard errors,
+**DIFFERS** when one points the other way beyond two standard errors, and is *not resolved*
+otherwise (a difference within two standard errors, or with none: one run).  Its "here" text
+shows the differences the verdict rests on (:func:`_decide`), so the two always agree.
 """
 
 from __future__ import annotations
@@ -11,9 +17,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["write_report"]
+__all__ = ["PAPER_TITLE", "write_report"]
 
-# Chance-constrained (eta 0.9) against sensing and expected value, section Ride Hailing.
+PAPER_TITLE = "Demand Estimation and Chance-Constrained Fleet Management for Ride Hailing"
+"""The paper's title (Justin Miller and Jonathan P. How)."""
+
+# Chance-constrained (eta 0.9) against sensing and expected value: section Experiments,
+# Ride Hailing.
 PAPER_CLAIMS = {
     ("sensing", "served_fraction"): 0.73,
     ("expected_value", "served_fraction"): 0.04,
@@ -42,10 +52,27 @@ _PLANNER_NOTES = {
 
 @dataclass(frozen=True)
 class _Claim:
+    """A claim of the paper, checked.
+
+    Attributes
+    ----------
+    text : str
+        The paper's claim.
+    holds : bool or None
+        Whether this reproduction's estimates point the paper's way; None: not measurable.
+    detail : str
+        What was measured: the differences the verdict rests on.
+    resolved : bool
+        Whether those differences are beyond two standard errors.
+    tie : bool
+        The deciding difference is exactly zero (neither direction).
+    """
+
     text: str
     holds: bool | None
     detail: str
     resolved: bool = True
+    tie: bool = False
 
 
 def _f(x: Any, digits: int = 3) -> str:
@@ -61,19 +88,77 @@ def _ms(stat: Mapping[str, Any]) -> str:
 
 
 def _verdict(claim: _Claim) -> str:
-    """Agrees or differs only when the paired difference is beyond 2 SE; else not resolved."""
+    """Agrees or differs only when the deciding differences are beyond 2 SE; else not
+    resolved."""
     if claim.holds is not None and not claim.resolved:
-        side = "same direction" if claim.holds else "opposite direction"
+        side = (
+            "no difference"
+            if claim.tie
+            else "same direction"
+            if claim.holds
+            else "opposite direction"
+        )
         return f"not resolved ({side})"
     return {True: "agrees", False: "**DIFFERS**", None: "not measurable"}[claim.holds]
 
 
+def _resolution(p: Mapping[str, Any]) -> int | None:
+    """The sign of a paired difference when it is beyond 2 SE: +1 or -1; 0 when it is not
+    resolved from zero (within 2 SE, or no SE: a single run); None when there is none."""
+    if p.get("diff_mean") is None:
+        return None
+    d = float(p["diff_mean"])
+    if p.get("diff_se") is None:
+        return 0
+    if abs(d) > 2.0 * float(p["diff_se"]):
+        return 1 if d > 0.0 else -1
+    return 0
+
+
 def _noise(p: Mapping[str, Any]) -> str:
-    if p.get("diff_mean") is None or p.get("diff_se") is None:
+    """A paired difference ± 2 SE, tagged when it is not resolved from zero."""
+    if p.get("diff_mean") is None:
         return "n/a"
-    d, se = float(p["diff_mean"]), float(p["diff_se"])
-    tag = "" if se == 0.0 or abs(d) > 2.0 * se else " (within 2 SE: not resolved)"
-    return f"{d:+.3g} ± {2.0 * se:.2g}{tag}" if se > 1e-12 * abs(d) else f"{d:+.3g} ± 0"
+    d = float(p["diff_mean"])
+    if p.get("diff_se") is None:
+        return f"{d:+.3g} (one run, no SE: not resolved)"
+    se = float(p["diff_se"])
+    tag = "" if _resolution(p) else " (within 2 SE: not resolved)"
+    return (f"{d:+.3g} ± {2.0 * se:.2g}" if se > 1e-12 * abs(d) else f"{d:+.3g} ± 0") + tag
+
+
+def _decide(
+    parts: Sequence[tuple[str, Mapping[str, Any]]], want: int
+) -> tuple[bool | None, bool, bool, list[tuple[str, Mapping[str, Any]]]]:
+    """Check a claim that every paired difference of `parts` has sign `want` (+1 or -1).
+
+    Returns
+    -------
+    holds, resolved, tie : bool or None, bool, bool
+        Whether every difference points `want`'s way (None: a difference is missing);
+        whether that is beyond 2 SE (all of them when it holds, one when it does not); and
+        whether the deciding differences are exactly zero.
+    deciding : list of (label, paired)
+        The differences the verdict rests on: when it holds and is resolved, every one; when
+        it holds but is not resolved, those within 2 SE; when it does not hold, those beyond
+        2 SE the other way, or if none, those pointing the other way (all within 2 SE).
+    """
+    if not parts or any(p.get("diff_mean") is None for _, p in parts):
+        return None, True, False, []
+    toward = [(label, p) for label, p in parts if want * float(p["diff_mean"]) > 0.0]
+    if len(toward) == len(parts):
+        unresolved = [(label, p) for label, p in parts if _resolution(p) != want]
+        return True, not unresolved, False, unresolved or list(parts)
+    reversed_ = [(label, p) for label, p in parts if _resolution(p) == -want]
+    if reversed_:
+        return False, True, False, reversed_
+    against = [(label, p) for label, p in parts if want * float(p["diff_mean"]) <= 0.0]
+    tie = all(float(p["diff_mean"]) == 0.0 for _, p in against)
+    return False, False, tie, against
+
+
+def _labelled(parts: Sequence[tuple[str, Mapping[str, Any]]]) -> str:
+    return "; ".join(f"{label} {_noise(p)}" if label else _noise(p) for label, p in parts)
 
 
 def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Claim]) -> None:
@@ -134,17 +219,17 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
     for (other, metric), paper in PAPER_CLAIMS.items():
         p = comp[f"chance_constrained_vs_{other}"][metric]
         rel = p["relative"]
-        holds = None if rel is None else (rel > 0.0) == (paper > 0.0) and rel != 0.0
+        holds, resolved, tie, _ = _decide([("", p)], 1 if paper > 0.0 else -1)
         what = "served" if metric == "served_fraction" else "max cost"
         text = f"{what} vs {_NAMES[other]}"
         verb = "serves more customers" if paper > 0 else "has a lower maximum cost"
-        unresolved = "not resolved" in _noise(p)
         claim = _Claim(
             f"chance-constrained (eta {eta:g}) {verb} than {_NAMES[other]}",
             holds,
             f"{_pct(rel)} (paper {_pct(paper)})"
-            + ("; within noise, not resolved" if unresolved else ""),
-            resolved=not unresolved,
+            + ("" if resolved or holds is None else f"; {_noise(p)}"),
+            resolved=resolved,
+            tie=tie,
         )
         claims.append(claim)
         lines.append(f"| {text} | {_pct(paper)} | {_pct(rel)} | {_noise(p)} | {_verdict(claim)} |")
@@ -155,47 +240,81 @@ def _ride_hailing(results: Mapping[str, Any], lines: list[str], claims: list[_Cl
     if all(v is not None for v in served.values()) and len(served) > 1:
         best = max(served, key=lambda k: float(served[k]))
         paired = comp.get("best_eta", {}).get("vs", {})
-        weakest = min(paired.items(), key=lambda kv: float(kv[1]["diff_mean"]), default=None)
-        resolved = not paired or all("not resolved" not in _noise(p) for p in paired.values())
-        claims.append(
-            _Claim(
-                "eta 0.9 serves the most customers among the chance-constrained etas",
-                best == "0.9" if "0.9" in served else None,
-                f"best eta: {best}"
-                + (
-                    f"; against the next best (eta {weakest[0]}), {_noise(weakest[1])}"
-                    if weakest is not None
-                    else ""
-                ),
-                resolved=resolved,
-            )
-        )
+        claims.append(_best_eta(best, served, paired))
     oracle = ride["oracle"]["served_fraction"]["mean"]
     others = [ride[n]["served_fraction"]["mean"] for n in ("sensing", "expected_value")]
     others += list(served.values())
     if oracle is not None and all(v is not None for v in others):
+        top = max(float(v) for v in others)
         paired = comp.get("oracle_vs", {})
-        # Resolved when the oracle beats every planner, paired, by more than 2 SE.
-        margins = [
-            float(p["diff_mean"]) - 2.0 * float(p["diff_se"])
-            for p in paired.values()
-            if p.get("diff_mean") is not None and p.get("diff_se") is not None
-        ]
-        worst = min(paired.values(), key=lambda p: float(p["diff_mean"]), default=None)
-        claims.append(
-            _Claim(
-                "the oracle serves the most customers (an upper bound)",
-                float(oracle) >= max(float(v) for v in others),
-                f"oracle {_f(oracle)}, best other {_f(max(float(v) for v in others))}"
-                + (f"; smallest paired margin {_noise(worst)}" if worst is not None else ""),
-                resolved=not paired or bool(margins and min(margins) > 0.0),
+        text = "the oracle serves the most customers (an upper bound)"
+        summary = f"oracle {_f(oracle)}, best other {_f(top)}"
+        if not paired:
+            claims.append(
+                _Claim(
+                    text,
+                    float(oracle) >= top,
+                    summary + "; no paired comparison: not resolved",
+                    resolved=False,
+                )
             )
+        else:
+            parts = [(f"vs {_eta_label(k)}", p) for k, p in paired.items()]
+            holds, resolved, tie, deciding = _decide(parts, 1)
+            if holds and resolved:
+                # Every margin is beyond 2 SE: the smallest says enough.
+                weakest = min(deciding, key=lambda lp: float(lp[1]["diff_mean"]))
+                detail = f"{summary}; smallest paired margin {_noise(weakest[1])}"
+            else:
+                detail = f"{summary}; paired margin {_labelled(deciding)}"
+            claims.append(_Claim(text, holds, detail, resolved=resolved, tie=tie))
+
+
+def _eta_label(key: str) -> str:
+    """``oracle_vs`` keys as planners: ``chance_constrained_0.9`` is chance-constrained 0.9."""
+    if key.startswith("chance_constrained_"):
+        return f"chance-constrained {key.removeprefix('chance_constrained_')}"
+    return _NAMES.get(key, key)
+
+
+def _best_eta(
+    best: str, served: Mapping[str, Any], paired: Mapping[str, Mapping[str, Any]]
+) -> _Claim:
+    """The paper's best eta, 0.9, against the best by mean, `best`, paired by run."""
+    text = "eta 0.9 serves the most customers among the chance-constrained etas"
+    if "0.9" not in served:
+        return _Claim(text, None, f"best eta: {best}; eta 0.9 was not run")
+    if not paired:
+        return _Claim(
+            text,
+            best == "0.9",
+            f"best eta: {best}; no paired comparison: not resolved",
+            resolved=False,
         )
+    if best == "0.9":
+        # It holds beyond 2 SE when 0.9 serves more than every other eta beyond 2 SE.
+        holds, resolved, tie, deciding = _decide([(f"eta {k}", p) for k, p in paired.items()], 1)
+        if holds and resolved:
+            weakest = min(deciding, key=lambda lp: float(lp[1]["diff_mean"]))
+            detail = f"best eta: 0.9; against the next best ({weakest[0]}), {_noise(weakest[1])}"
+        else:
+            detail = f"best eta: 0.9; against {_labelled(deciding)}"
+        return _Claim(text, holds, detail, resolved=resolved, tie=tie)
+    # Another eta serves the most: the claim fails beyond 2 SE when it beats 0.9 beyond 2 SE.
+    p = paired.get("0.9", {})
+    return _Claim(
+        text,
+        False,
+        f"best eta: {best}; 0.9 against it, {_noise(_negated(p))}",
+        resolved=_resolution(p) == 1,
+        tie=p.get("diff_mean") == 0.0,
+    )
 
 
-def _resolved_above(p: Mapping[str, Any]) -> bool:
-    d, se = p.get("diff_mean"), p.get("diff_se")
-    return d is not None and se is not None and float(d) > 2.0 * float(se)
+def _negated(p: Mapping[str, Any]) -> dict[str, Any]:
+    """A paired difference the other way round (b - a for a - b)."""
+    d = p.get("diff_mean")
+    return {**p, "diff_mean": None if d is None else -float(d)}
 
 
 def _planners(results: Mapping[str, Any], lines: list[str]) -> None:
@@ -246,8 +365,8 @@ def _planners(results: Mapping[str, Any], lines: list[str]) -> None:
     winners = [
         p
         for p in ours
-        if _resolved_above(table[p]["vs_expected_value"])
-        and _resolved_above(table[p]["vs_chance_constrained"])
+        if _resolution(table[p]["vs_expected_value"]) == 1
+        and _resolution(table[p]["vs_chance_constrained"]) == 1
     ]
     lines.append("")
     if winners:
@@ -311,7 +430,9 @@ def _estimation(results: Mapping[str, Any], lines: list[str], claims: list[_Clai
                 "sensing ends with a higher estimation error than expected value and "
                 "chance-constrained",
                 s > ev and s > cc,
-                f"final MSE sensing {_f(s)}, expected value {_f(ev)}, chance-constrained {_f(cc)}",
+                f"final MSE sensing {_f(s)}, expected value {_f(ev)}, chance-constrained {_f(cc)}"
+                "; no paired comparison: not resolved",
+                resolved=False,
             )
         )
     planners = [value(n) for n in ("sensing", "expected_value", "chance_constrained", "oracle")]
@@ -321,7 +442,9 @@ def _estimation(results: Mapping[str, Any], lines: list[str], claims: list[_Clai
             _Claim(
                 "the stationary counter has the lowest final estimation error",
                 st <= low,
-                f"stationary counter {_f(st)}, best planner {_f(low)}",
+                f"stationary counter {_f(st)}, best planner {_f(low)}; no paired comparison: "
+                "not resolved",
+                resolved=False,
             )
         )
 
@@ -339,31 +462,34 @@ def _paired_estimation(paired: Mapping[str, Any], lines: list[str], claims: list
         lines.append(f"| {_NAMES[first]} - {_NAMES[second]} | {_noise(p)} |")
     lines.append("")
 
-    def lower(keys: Sequence[str]) -> tuple[bool | None, bool, str]:
-        ps = [paired[k] for k in keys if k in paired]
-        if len(ps) < len(keys) or any(p.get("diff_mean") is None for p in ps):
-            return None, True, "n/a"
-        holds = all(float(p["diff_mean"]) < 0.0 for p in ps)
-        unresolved = any("not resolved" in _noise(p) for p in ps)
-        return holds, not unresolved, "; ".join(_noise(p) for p in ps)
+    def lower(keys: Sequence[str], label: int) -> tuple[bool | None, bool, bool, str]:
+        """Every difference of `keys` negative; each labelled by its `label`-th planner."""
+        if not keys or any(k not in paired for k in keys):
+            return None, True, False, "n/a"
+        parts = [(_NAMES[k.split("_vs_")[label]], paired[k]) for k in keys]
+        holds, resolved, tie, deciding = _decide(parts, -1)
+        return holds, resolved, tie, _labelled(deciding) if deciding else "n/a"
 
-    holds, resolved, detail = lower(["expected_value_vs_sensing", "chance_constrained_vs_sensing"])
+    keys = ["expected_value_vs_sensing", "chance_constrained_vs_sensing"]
+    holds, resolved, tie, detail = lower(keys, 0)
     claims.append(
         _Claim(
             "expected value and chance-constrained end with a lower estimation error than sensing",
             holds,
-            f"paired final MSE, EV and CC minus sensing: {detail}",
+            f"paired final MSE minus sensing's: {detail}",
             resolved=resolved,
+            tie=tie,
         )
     )
     keys = [k for k in paired if k.startswith("stationary_counter_vs_")]
-    holds, resolved, detail = lower(keys)
+    holds, resolved, tie, detail = lower(keys, 1)
     claims.append(
         _Claim(
             "the stationary counter has the lowest final estimation error",
             holds,
-            f"paired final MSE, counter minus each planner: {detail}",
+            f"paired final MSE, the counter's minus: {detail}",
             resolved=resolved,
+            tie=tie,
         )
     )
 
@@ -511,8 +637,9 @@ def write_report(
     lines = [
         "# Reproduction of the paper's experiments",
         "",
-        "Miller & How, *Ride Hailing Fleet Management*, section Experiments and Planner "
-        "Comparison. Generated by `hailfleet-sim experiment paper` from `results.json`.",
+        f"Miller & How, *{PAPER_TITLE}*: section Experiments, and the Planner Comparison of "
+        "section Ride Hailing Fleet Management. Generated by `hailfleet-sim experiment paper` "
+        "from `results.json`.",
         "",
         f"Configuration: experiments {', '.join(cfg['experiments'])}; runs {cfg['runs']}; "
         f"seed {cfg['seed']}; scenario {cfg['scenario']} ({routes}); "
@@ -549,8 +676,9 @@ def write_report(
     if differ:
         lines.append(
             "This reproduction does NOT rank the planners as the paper does on the following "
-            "points (paired differences beyond 2 SE). Nothing was tuned toward the paper's "
-            "answer; these are the measured results."
+            "points (each a paired difference beyond 2 SE the other way, or in the planner "
+            "comparison a mean cost at a standard deviation where the two plans differ). "
+            "Nothing was tuned toward the paper's answer; these are the measured results."
         )
         lines.append("")
         lines += [f"- Paper: {c.text}. Here: {c.detail}." for c in differ]
@@ -559,7 +687,8 @@ def write_report(
     if unresolved:
         lines += [
             "",
-            "Not resolved at this number of runs (the paired difference is within 2 SE):",
+            "Not resolved at this number of runs (a paired difference within 2 SE, or from "
+            "a single run):",
             "",
         ]
         lines += [f"- Paper: {c.text}. Here: {c.detail}." for c in unresolved]

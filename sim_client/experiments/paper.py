@@ -34,7 +34,7 @@ import numpy as np
 from app.engine import PLANNERS, Prior
 from app.engine._validation import integer
 from sim_client.experiments._planner_comparison import DEFAULT_STDS, planner_comparison
-from sim_client.options import DispatchOptions
+from sim_client.options import DispatchOptions, show_progress
 from sim_client.scenarios import scenario as make_scenario
 
 __all__ = [
@@ -463,20 +463,49 @@ def _run_episodes(
 ) -> list[Mapping[str, Any]]:
     import joblib
     from rich.console import Console
-    from rich.progress import Progress
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     client = None
     if backend == "dask":
-        from dask.distributed import Client
+        try:
+            from dask.distributed import Client
+        except ImportError as exc:
+            raise ValueError(
+                f"backend 'dask' needs dask.distributed, which is not installed ({exc}): "
+                "pip install 'hailfleet[dask]'"
+            ) from None
 
-        client = Client(scheduler)  # type: ignore[no-untyped-call,unused-ignore]
+        try:
+            client = Client(scheduler)  # type: ignore[no-untyped-call,unused-ignore]
+        except OSError as exc:
+            raise OSError(
+                f"scheduler: no Dask scheduler answers at {scheduler} ({exc}): start one "
+                "(dask scheduler) or give its address"
+            ) from None
     out: list[Mapping[str, Any]] = []
+    bar = Progress(
+        TextColumn("[progress.description]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        # Drawn on a terminal only: elsewhere a bar would be a stray line in a log.
+        disable=not (progress and show_progress(False)),
+        redirect_stdout=False,
+        redirect_stderr=False,
+    )
     try:
-        with (
-            joblib.parallel_config(backend=backend, n_jobs=n_jobs),
-            Progress(console=Console(stderr=True), disable=not progress) as bar,
-        ):
-            task = bar.add_task("episodes", total=len(specs))
+        with joblib.parallel_config(backend=backend, n_jobs=n_jobs), bar:
+            task = bar.add_task("episodes run", total=len(specs))
             results: Iterable[Mapping[str, Any]] = joblib.Parallel(return_as="generator")(
                 joblib.delayed(episode_fn)(spec) for spec in specs
             )
@@ -682,7 +711,8 @@ def run_paper(
     scheduler : str, optional
         Dask scheduler address (``tcp://host:port``), required with ``backend="dask"``.
     progress : bool, default False
-        Show a progress bar on stderr.
+        Show a progress bar on stderr (when it is a terminal): episodes run of all, elapsed
+        and remaining time.
 
     Returns
     -------
@@ -694,7 +724,8 @@ def run_paper(
     Raises
     ------
     ValueError
-        If a parallelism argument is invalid, or an episode's summary is malformed.
+        If a parallelism argument is invalid (or `backend` is "dask" and dask is not
+        installed), or an episode's summary is malformed.
     """
     if not isinstance(config, PaperConfig):
         raise ValueError(f"config must be a PaperConfig, got {type(config).__name__}")

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import re
 import socket
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
+import httpx
 import numpy as np
 import pytest
 
@@ -15,6 +19,8 @@ from sim_client.run import run_episode
 from sim_client.scenarios import SCENARIOS, scenario
 from sim_client.transports.inprocess import InProcessTransport
 from sim_client.world import World
+from tests.conftest import ADMIN, VIEWER
+from tests.e2e.server import Server
 
 
 @pytest.mark.parametrize("planner", ["cc", "ev", *PLANNERS])
@@ -151,3 +157,98 @@ def test_the_environment_of_a_service_child_carries_the_options() -> None:
     assert env["HAILFLEET_ETA"] == "0.8" and "HAILFLEET_PRIOR_LINK_ALPHA" not in env
     given = DispatchOptions(prior_link_alpha=2.0).environment()
     assert given["HAILFLEET_PRIOR_LINK_ALPHA"] == "2.0"
+
+
+# -- against a real service: everything is checked before the first write ----------------------
+
+
+def _state(srv: Server) -> tuple[object, ...]:
+    """What a refused run must leave as it was: the network (id and body) and the fleet."""
+    with httpx.Client(base_url=srv.url, headers=srv.admin, timeout=10.0, trust_env=False) as c:
+        c.get("/v1/plan").raise_for_status()  # any catching up a read does, done first
+        network = c.get("/v1/network").json()
+        vehicles = c.get("/v1/vehicles").json()
+    return network["id"], network, vehicles
+
+
+def _advance_clock(srv: Server, event_time: float) -> None:
+    """Two vehicles that report at `event_time`: the service's clock is then there."""
+    with httpx.Client(base_url=srv.url, timeout=10.0, trust_env=False) as c:
+        nodes = c.get("/v1/network", headers=srv.admin).json()["nodes"]
+        for i in range(2):
+            r = c.post("/v1/vehicles", json={"name": f"earlier-{i}"}, headers=srv.admin)
+            r.raise_for_status()
+            vid, token = r.json()["id"], r.json()["token"]
+            status = {"node": nodes[i]["id"], "state": "free", "time": event_time}
+            r = c.post(
+                f"/v1/vehicles/{vid}/observations",
+                json={"seq": 1, "event_time": event_time, "status": status},
+                headers={"Authorization": f"Bearer {token}"},
+            )
+            r.raise_for_status()
+        assert c.get("/v1/plan", headers=srv.admin).json()["horizon_start"] == 300.0
+
+
+@pytest.fixture
+def busy_server(tmp_path: Path) -> Iterator[Server]:
+    """A service (with a viewer token) whose clock is already past the first horizon."""
+    env = {"HAILFLEET_VIEWER_TOKEN": VIEWER}
+    with Server(f"sqlite:///{tmp_path / 'busy.db'}", ADMIN, env=env, log_dir=tmp_path) as srv:
+        _advance_clock(srv, 400.0)
+        yield srv
+
+
+@pytest.mark.timeout(120)
+def test_a_refused_run_changes_nothing_on_the_service(busy_server: Server, tmp_path: Path) -> None:
+    before = _state(busy_server)
+    assert before[0] == 1 and len(before[2]) == 2  # type: ignore[arg-type]
+    city = tmp_path / "city.json"
+    assert cli.main(["network", "generate", "--nodes", "30", "-o", str(city)]) == 0
+    refusals = [
+        ({}, "already in horizon 1 (event time 300 s or later)"),
+        ({"network": city}, "already in horizon 1 (event time 300 s or later)"),
+        ({"vehicles": 3, "duration_s": 900.0}, "already in horizon 1 (event time 300 s or later)"),
+        ({"load": False}, "already in horizon 1 (event time 300 s or later)"),
+        ({"planner": "ev"}, "plans with 'pooled_served', not 'expected_value'"),
+        ({"admin_token": "wrong"}, "refused the token (HTTP 401"),
+    ]
+    for kwargs, message in refusals:
+        args: dict[str, Any] = {"url": busy_server.url, "admin_token": ADMIN, **kwargs}
+        with pytest.raises(ValueError, match=re.escape(message)):
+            run_episode(**args)
+        assert _state(busy_server) == before, kwargs
+
+
+@pytest.mark.timeout(120)
+def test_the_cli_refuses_a_busy_service_in_one_line_before_writing(
+    busy_server: Server, capsys: pytest.CaptureFixture[str]
+) -> None:
+    before = _state(busy_server)
+    argv = ["run", "--url", busy_server.url, "--admin-token", ADMIN]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "give it a fresh database" in err
+    assert _state(busy_server) == before
+
+
+@pytest.mark.timeout(120)
+def test_a_token_that_is_not_the_admins_is_refused_before_anything_changes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    env = {"HAILFLEET_VIEWER_TOKEN": VIEWER}
+    with Server(f"sqlite:///{tmp_path / 'fresh.db'}", ADMIN, env=env, log_dir=tmp_path) as srv:
+        before = _state(srv)
+        for extra in ([], ["--keep-network"]):
+            argv = ["run", "--url", srv.url, "--admin-token", VIEWER, "--until", "60", *extra]
+            assert cli.main(argv) == 2
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1 and "admin-token:" in err and "HTTP 403" in err
+            assert _state(srv) == before
+        # The admin's token plays, on a network file, with its fleet size.
+        city = tmp_path / "city.json"
+        assert cli.main(["network", "generate", "--nodes", "30", "-o", str(city)]) == 0
+        result = run_episode(url=srv.url, admin_token=ADMIN, network=city, vehicles=3, until=60.0)
+        assert result.customers == result.served + result.walked
+        after = _state(srv)
+        assert after[0] == 2 and after[1]["name"] == "city"  # type: ignore[index]
+        assert len(after[2]) == 3  # type: ignore[arg-type]
