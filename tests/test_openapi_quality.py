@@ -23,9 +23,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.testclient import TestClient
-from pydantic import BaseModel
 
-from app.dashboard import schemas as dashboard_schemas
 from app.errors import (
     Conflict,
     ErrorCode,
@@ -44,14 +42,6 @@ from tests.conftest import ADMIN, make_settings, register
 REF = "#/components/schemas/"
 METHODS = ("get", "put", "post", "patch", "delete")
 
-# The dashboard package has another owner: its operations and schemas are held to the same
-# rules once it meets them (drop these two exemptions then).
-DASHBOARD_MODULE = "app.dashboard.endpoints"
-DASHBOARD_SCHEMAS = {
-    name
-    for name, obj in vars(dashboard_schemas).items()
-    if isinstance(obj, type) and issubclass(obj, BaseModel)
-}
 # The body each status's error carries (the domain errors' classes, as the handler maps them).
 CODE_OF_STATUS = {
     status_of(cls("example")): cls.code
@@ -81,10 +71,6 @@ def _operations(spec: dict[str, Any]) -> Iterator[tuple[str, dict[str, Any]]]:
         for method, op in item.items():
             if method in METHODS:
                 yield f"{method.upper()} {path}", op
-
-
-def _dashboard(label: str) -> bool:
-    return label.split(" ")[1].startswith("/v1/dashboard/")
 
 
 def _resolve(spec: dict[str, Any], schema: dict[str, Any]) -> dict[str, Any]:
@@ -131,8 +117,6 @@ def test_every_operation_has_a_summary_of_its_own_and_a_description(
     ]
     assert len(routes) >= 15
     for route, path in routes:
-        if route.endpoint.__module__ == DASHBOARD_MODULE:
-            continue
         # Unset, FastAPI makes one of the function's name ("Read Fleet"): it says nothing.
         assert route.summary and route.summary.strip(), path
         for method in route.methods:
@@ -144,8 +128,6 @@ def test_every_operation_has_a_summary_of_its_own_and_a_description(
 
 def test_every_operation_shows_an_example_of_each_body(spec: dict[str, Any]) -> None:
     for label, op in _operations(spec):
-        if _dashboard(label):
-            continue
         bodies = [("request", op["requestBody"])] if "requestBody" in op else []
         bodies += [(status, response) for status, response in op["responses"].items()]
         assert any(status.startswith("2") for status, _ in bodies), label
@@ -161,8 +143,6 @@ def test_every_schema_has_a_description_and_an_example(spec: dict[str, Any]) -> 
     schemas = spec["components"]["schemas"]
     assert {"ErrorBody", "ErrorCode", "BatchCreate", "NetworkCreate"} <= set(schemas)
     for name, schema in schemas.items():
-        if name in DASHBOARD_SCHEMAS:
-            continue
         assert schema.get("description", "").strip(), name
         assert schema.get("examples"), name
 

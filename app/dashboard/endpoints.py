@@ -35,21 +35,40 @@ def _asset(name: str) -> Response:
     return Response(text, media_type=ASSETS[name], headers={"Cache-Control": "no-cache"})
 
 
-@router.get("/fleet", response_model=list[FleetVehiclePublic], responses=responses(Unauthorized))
+@router.get(
+    "/fleet",
+    summary="What each shuttle is doing (dashboards)",
+    response_model=list[FleetVehiclePublic],
+    responses=responses(Unauthorized),
+)
 def read_fleet_orders(_reader: ReaderDep, store: ReadStoreDep) -> list[FleetVehiclePublic]:
-    """Every vehicle's last reported state with its order as last stored (for dashboards)."""
+    """Every vehicle's last reported state with its order as last stored, and what the two
+    say it is doing (`activity`: driving to its wait node, waiting there, exploring, serving
+    or idle), for dashboards."""
     return service.fleet(store)
 
 
-@router.get("/hails", response_model=list[HailsPublic], responses=responses(Unauthorized))
+@router.get(
+    "/hails",
+    summary="Hails served per horizon (dashboards)",
+    response_model=list[HailsPublic],
+    responses=responses(Unauthorized),
+)
 def read_hails(
     _reader: ReaderDep,
     store: ReadStoreDep,
     runtime: RuntimeDep,
-    limit: Annotated[int, Query(ge=1, le=10_000)] = 288,
+    limit: Annotated[
+        int, Query(ge=1, le=10_000, description="the most horizons answered, the latest ones")
+    ] = 288,
 ) -> list[HailsPublic]:
-    """Hails served per planning horizon, summed over the nodes: the latest `limit` horizons."""
-    return service.hails_per_horizon(store, runtime.settings.horizon_s, limit=limit)
+    """Hails served per planning horizon, summed over the nodes: every horizon (none served
+    too) from the first the service can plan (`HAILFLEET_CLOCK_START_S` over the horizon) to
+    the current one, at most the latest `limit`."""
+    settings = runtime.settings
+    return service.hails_series(
+        store, settings.horizon_s, clock_start_s=settings.clock_start_s, limit=limit
+    )
 
 
 @page_router.get("/dashboard")
