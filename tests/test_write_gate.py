@@ -84,7 +84,8 @@ def test_waiting_for_a_turn_occupies_no_thread() -> None:
 def gated_app(sqlite_url: str) -> Iterator[tuple[FastAPI, TestClient]]:
     app = create_app(make_settings(sqlite_url), migrate_on_start=False)
     # A short timeout: a request that waited for itself would fail fast with a 503.
-    app.state.runtime.write_gate = WriteGate(1, timeout=0.5)
+    gate = app.state.runtime.write_gate = WriteGate(1, timeout=0.5)
+    app.state.runtime.group_commit.gate = gate  # registrations and batches queue there too
     with ViewerClient(app) as client:
         yield app, client
 
