@@ -32,7 +32,7 @@ typecheck: $(STAMP)
 
 pytest: $(STAMP)
 	@test -x /usr/bin/chromium || { SUDO=$$([ "$$(id -u)" = 0 ] || echo sudo); export DEBIAN_FRONTEND=noninteractive; $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq chromium >/dev/null; } || echo 'make: could not install chromium; the browser tests will skip (and fail under CI)' >&2
-	$(BIN)/python -m pytest -q --durations=15
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=15
 
 test: lint typecheck pytest
 
