@@ -16,10 +16,10 @@ $(STAMP): pyproject.toml
 
 # What `make demo` needs: the service and the simulated fleet, none of the development tools
 # (a development install satisfies it too).
+# (The venv's own pip installs it: upgrading pip first costs more than it saves.)
 $(RUNTIME): pyproject.toml
-	@echo "make: installing hailfleet into $(VENV) (first run: about a minute)"
+	@echo "make: installing hailfleet into $(VENV) (first run: about half a minute)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e .
 	touch $(RUNTIME)
 

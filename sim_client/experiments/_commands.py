@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sim_client.experiments._extras import require_figures
 from sim_client.options import add_arguments as add_dispatch_arguments
 from sim_client.options import add_progress_argument, show_progress
 
@@ -108,6 +109,7 @@ def _check_out(out: str) -> None:
 
 
 def _cli(args: argparse.Namespace) -> int:
+    require_figures("experiment paper")
     from sim_client.experiments.paper import PaperConfig, _check_jobs, episode_specs
 
     experiments = _csv(args.experiments)
@@ -152,6 +154,7 @@ def _cli(args: argparse.Namespace) -> int:
 
 
 def _sensitivity_cli(args: argparse.Namespace) -> int:
+    require_figures("experiment sensitivity")
     from sim_client.experiments._sensitivity import run_sensitivity, write_sensitivity
     from sim_client.experiments.paper import PaperConfig, _check_jobs
 
@@ -187,6 +190,7 @@ def _read_results(directory: str) -> dict[str, Any]:
 
 
 def _report_cli(args: argparse.Namespace) -> int:
+    require_figures("experiment report")
     results = _read_results(args.dir)
     notes = resolve_notes(args.notes)
     from sim_client.experiments.paper import write_outputs

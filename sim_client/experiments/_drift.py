@@ -29,6 +29,7 @@ import numpy as np
 from app.engine import PLANNERS
 from app.engine._validation import integer
 from app.settings import DEFAULT_PLANNER
+from sim_client.experiments._extras import require_figures
 from sim_client.options import DispatchOptions
 
 __all__ = [
@@ -353,6 +354,7 @@ def write_drift(results: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
 
 
 def _cli(args: argparse.Namespace) -> int:
+    require_figures("experiment drift")
     config = DriftConfig(
         runs=args.runs,
         seed=args.seed,

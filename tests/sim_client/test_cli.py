@@ -323,3 +323,33 @@ def test_a_wrong_token_is_one_line_for_run_and_load(
             assert cli.main([command, "--url", srv.url, "--admin-token", "not-it"]) == 2
             err = _one_line_error(capsys)
             assert "refused the token (HTTP 401" in err and "HAILFLEET_ADMIN_TOKEN" in err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["experiment", "paper", "--runs", "2", "--out", "OUT"],
+        ["experiment", "sensitivity", "--runs", "2", "--out", "OUT"],
+        ["experiment", "report", "OUT"],
+        ["experiment", "drift", "--runs", "2", "--out", "OUT"],
+    ],
+)
+def test_the_experiments_without_matplotlib_name_the_extra_and_do_nothing(
+    argv: list[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    import importlib.util
+
+    out = tmp_path / "out"
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "matplotlib" else real(name, *a),
+    )
+    assert cli.main([str(out) if a == "OUT" else a for a in argv]) == 2
+    err = _one_line_error(capsys)
+    assert "matplotlib" in err and "pip install 'hailfleet[experiments]'" in err
+    assert not out.exists()
