@@ -15,12 +15,15 @@ $(STAMP): pyproject.toml
 	touch $(STAMP) $(RUNTIME)
 
 # What `make demo` needs: the service and the simulated fleet, none of the development tools
-# (a development install satisfies it too).
-# (The venv's own pip installs it: upgrading pip first costs more than it saves.)
-$(RUNTIME): pyproject.toml
-	@echo "make: installing hailfleet into $(VENV) (first run: about half a minute)"
+# (a development install satisfies it too): exactly the image's pinned set, requirements.lock,
+# installed by uv (about 5 s against pip's 25 s here); pip, unupgraded, if uv cannot be had.
+$(RUNTIME): pyproject.toml requirements.lock
+	@echo "make: installing hailfleet into $(VENV) (first run: about twenty seconds)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet -e .
+	{ $(BIN)/pip install --quiet uv \
+	  && $(BIN)/uv pip install --quiet --python $(BIN)/python --require-hashes -r requirements.lock \
+	  && $(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e . ; } \
+	|| $(BIN)/pip install --quiet -e .
 	touch $(RUNTIME)
 
 lint: $(STAMP)
