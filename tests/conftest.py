@@ -41,6 +41,18 @@ def _admin_exec(url: str, sql: str) -> None:
     engine.dispose()
 
 
+def scratch_postgres(base: str, prefix: str, *, template: str | None = None) -> Iterator[str]:
+    """Yield the URL of a new database on `base`'s server named ``<prefix>_<random>`` (a copy
+    of `template` if given, else empty), dropped afterwards."""
+    name = f"{prefix}_{uuid.uuid4().hex[:12]}"
+    copy = f' TEMPLATE "{template}"' if template else ""
+    _admin_exec(base, f'CREATE DATABASE "{name}"{copy}')
+    try:
+        yield make_url(base).set(database=name).render_as_string(hide_password=False)
+    finally:
+        _admin_exec(base, f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
 @pytest.fixture(scope="session")
 def _pg_template() -> Iterator[str | None]:
     base = _pg_admin_url()
@@ -63,12 +75,7 @@ def fresh_database(kind: str, tmp_path: Path, template: str | None) -> Iterator[
         return
     if template is None:
         pytest.skip(f"{PG_ENV} is not set")
-    name = f"hailfleet_test_{uuid.uuid4().hex[:12]}"
-    _admin_exec(template, f'CREATE DATABASE "{name}" TEMPLATE "{_TEMPLATE}"')
-    try:
-        yield make_url(template).set(database=name).render_as_string(hide_password=False)
-    finally:
-        _admin_exec(template, f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+    yield from scratch_postgres(template, "hailfleet_test", template=_TEMPLATE)
 
 
 @pytest.fixture(params=["sqlite", "postgres"])

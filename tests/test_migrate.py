@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import threading
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -15,11 +14,10 @@ import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import Connection, create_engine, inspect, select, text
-from sqlalchemy.engine import make_url
 
 from app import migrate
 from app.models import Base, ServiceState
-from tests.conftest import PG_ENV, _admin_exec
+from tests.conftest import PG_ENV, scratch_postgres
 
 TABLES = set(Base.metadata.tables)
 HEAD = "0006"
@@ -36,12 +34,7 @@ def empty_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
     base = os.environ.get(PG_ENV)
     if not base:
         pytest.skip(f"{PG_ENV} is not set")
-    name = f"hailfleet_migrate_{uuid.uuid4().hex[:12]}"
-    _admin_exec(base, f'CREATE DATABASE "{name}"')
-    try:
-        yield make_url(base).set(database=name).render_as_string(hide_password=False)
-    finally:
-        _admin_exec(base, f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+    yield from scratch_postgres(base, "hailfleet_migrate")
 
 
 def _tables(url: str) -> set[str]:

@@ -11,7 +11,6 @@ import multiprocessing
 import os
 import threading
 import time
-import uuid
 from collections.abc import Callable, Iterator
 from multiprocessing.queues import Queue
 from multiprocessing.synchronize import Barrier
@@ -21,11 +20,10 @@ from typing import Any
 import httpx
 import pytest
 from sqlalchemy import create_engine, func, select, text
-from sqlalchemy.engine import make_url
 from websockets.sync.client import ClientConnection, connect
 
 from app.models import NetworkRecord, PlanRecord, ServiceState
-from tests.conftest import ADMIN, PG_ENV, _admin_exec
+from tests.conftest import ADMIN, PG_ENV, scratch_postgres
 from tests.e2e.server import Server
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -41,12 +39,7 @@ def _empty(kind: str, tmp_path: Path) -> Iterator[str]:
     base = os.environ.get(PG_ENV)
     if not base:
         pytest.skip(f"{PG_ENV} is not set")
-    name = f"hailfleet_replicas_{uuid.uuid4().hex[:12]}"
-    _admin_exec(base, f'CREATE DATABASE "{name}"')
-    try:
-        yield make_url(base).set(database=name).render_as_string(hide_password=False)
-    finally:
-        _admin_exec(base, f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+    yield from scratch_postgres(base, "hailfleet_replicas")
 
 
 @pytest.fixture(params=["sqlite", "postgres"])
