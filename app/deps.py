@@ -32,9 +32,10 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from starlette.concurrency import run_in_threadpool
 
 from app.auth import Access
+from app.dispatching.schemas import AssignmentPublic
 from app.dispatching.service import Current, Dispatcher
 from app.runtime import Runtime
-from app.store import Store
+from app.store import AssignmentView, Store
 
 __all__ = [
     "AdminDep",
@@ -50,6 +51,7 @@ __all__ = [
     "as_vehicle",
     "runtime_of",
     "up_to_date",
+    "vehicle_assignment",
 ]
 
 T = TypeVar("T")
@@ -197,6 +199,59 @@ async def current_plan(request: Request, runtime: RuntimeDep) -> Current:
 
 CurrentDep = Annotated[Current, Depends(current)]
 PlanDep = Annotated[Current, Depends(current_plan)]
+
+
+class _Viewed:
+    """A :class:`app.auth.TokenLookup` that answers the vehicle's digest from a view."""
+
+    def __init__(self, view: AssignmentView, vehicle_id: str, store: Store) -> None:
+        self._view, self._vehicle_id, self._store = view, vehicle_id, store
+
+    def token_hash(self, vehicle_id: str) -> str | None:
+        if vehicle_id == self._vehicle_id:
+            return self._view.token_hash
+        return self._store.token_hash(vehicle_id)
+
+    def token_owner(self, token_hash: str) -> str | None:
+        return self._store.token_owner(token_hash)
+
+
+async def vehicle_assignment(
+    runtime: Runtime,
+    vehicle_id: str,
+    credentials: HTTPAuthorizationCredentials | None,
+) -> AssignmentPublic:
+    """The vehicle's current order, for its own token (the errors of :func:`require_vehicle`).
+
+    Most reads find the plan made and the assignments current: they are answered from one
+    read of one snapshot (:meth:`app.store.Store.assignment_view`), token check included, in
+    one hop to a worker thread.  Any other read, a refused one too, goes the long way: the
+    token check on its own, :func:`up_to_date`, then the order in a read transaction.
+    """
+    token = _token(credentials)
+    dispatcher = Dispatcher(runtime)
+
+    def quick() -> AssignmentPublic | None:
+        if "\x00" in vehicle_id:  # no id holds one, and PostgreSQL refuses it in a parameter
+            return None
+        with runtime.stores.read() as store:
+            view = store.assignment_view(vehicle_id)
+            seen = _Viewed(view, vehicle_id, store)
+            if runtime.refusal(token, "vehicle", vehicle_id, lookup=seen) is not None:
+                return None
+            return dispatcher.assignment_if_current(store, view, vehicle_id)
+
+    found = await run_in_threadpool(quick)
+    if found is not None:
+        return found
+    await run_in_threadpool(_check, runtime, token, "vehicle", vehicle_id)
+    current = await up_to_date(runtime, assign=True)
+
+    def read() -> AssignmentPublic:
+        with runtime.stores.read() as store:
+            return dispatcher.assignment(store, current, vehicle_id)
+
+    return await run_in_threadpool(read)
 
 
 async def as_vehicle(

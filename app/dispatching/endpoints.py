@@ -7,12 +7,12 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Query
 
 from app.deps import (
-    CurrentDep,
+    CredentialsDep,
     PlanDep,
     ReaderDep,
     ReadStoreDep,
     RuntimeDep,
-    VehicleIdDep,
+    vehicle_assignment,
 )
 from app.dispatching import counters
 from app.dispatching.schemas import (
@@ -43,10 +43,9 @@ router = APIRouter(prefix="/v1", tags=["dispatch"])
         **responses(Unauthorized, Forbidden, NotFound, Unavailable),
     },
 )
-def read_assignment(
-    vehicle_id: VehicleIdDep,
-    current: CurrentDep,
-    store: ReadStoreDep,
+async def read_assignment(
+    vehicle_id: str,
+    credentials: CredentialsDep,
     runtime: RuntimeDep,
 ) -> AssignmentPublic:
     """The vehicle's current order (its own token): wait at a node, drive a route, or serve.
@@ -54,7 +53,7 @@ def read_assignment(
     The plan and the orders are brought up to date first. The same order is pushed on the
     WebSocket `/v1/vehicles/{vehicle_id}/assignments` whenever it changes.
     """
-    return Dispatcher(runtime).assignment(store, current, vehicle_id)
+    return await vehicle_assignment(runtime, vehicle_id, credentials)
 
 
 @router.get(

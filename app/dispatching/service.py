@@ -66,7 +66,16 @@ from app.engine import (
 from app.errors import Invalid, NotFound
 from app.observations.forgetting import Forgetting, forgetting_of
 from app.settings import Settings
-from app.store import Context, OrderRow, PlanRow, StateRow, Stats, Store, TrueCounts
+from app.store import (
+    AssignmentView,
+    Context,
+    OrderRow,
+    PlanRow,
+    StateRow,
+    Stats,
+    Store,
+    TrueCounts,
+)
 from app.vocabulary import ORDER_OF_ASSIGNMENT, OrderKind
 
 __all__ = [
@@ -640,6 +649,26 @@ class Dispatcher:
                     vehicles = np.array(current.plan.vehicles, dtype=np.int64)
                     self._assign(store, net, beliefs, vehicles, horizon)
         return current
+
+    def assignment_if_current(
+        self, store: Store, view: AssignmentView, vehicle_id: str
+    ) -> AssignmentPublic | None:
+        """The vehicle's order from `view`, if nothing needs bringing up to date (None: go the
+        long way, :meth:`refresh` then :meth:`assignment`).
+
+        It is what :meth:`fresh` and :meth:`assignment` together answer, decided on one
+        snapshot: the assignments were made for the fleet's revision and the clock's horizon,
+        and that horizon's plan is done and stands for the placed fleet.
+        """
+        horizon = math.floor(view.state.clock / self.horizon_s)
+        if _stale(view.state, horizon):
+            return None
+        if view.plan_status != "done" or view.plan_vehicles is None:
+            return None
+        if replan_due(view.plan_vehicles, view.placed):
+            return None
+        net = store.network(view.network_id)
+        return self._public(vehicle_id, view.order, horizon, net)
 
     def assignment(self, store: Store, current: Current, vehicle_id: str) -> AssignmentPublic:
         """The vehicle's order as stored (current once :meth:`refresh` returned `current`)."""

@@ -24,6 +24,7 @@ from app.store.networks import NetworkCache, NetworkRow
 from app.vocabulary import OrderKind, PlanStatus, VehicleState
 
 __all__ = [
+    "AssignmentView",
     "Context",
     "FleetRow",
     "HailRow",
@@ -116,6 +117,25 @@ class StateRow:
 
 
 @dataclass(frozen=True, slots=True)
+class AssignmentView:
+    """What a vehicle's assignment read needs, read in one snapshot
+    (:meth:`Store.assignment_view`).
+
+    ``plan_status`` and ``plan_vehicles`` are those of the plan of the current network for
+    ``state.assigned_horizon`` (None: no such plan); ``placed`` counts the vehicles with a
+    position.
+    """
+
+    state: StateRow
+    network_id: int
+    token_hash: str | None
+    order: OrderRow | None
+    plan_status: PlanStatus | None
+    plan_vehicles: int | None
+    placed: int
+
+
+@dataclass(frozen=True, slots=True)
 class Stats:
     """Sufficient statistics of every link and node of a network (window in seconds).
 
@@ -144,6 +164,17 @@ class Store(Protocol):
 
     def current_network(self) -> tuple[int, Network]:
         """The current network's record id and engine network."""
+        ...
+
+    def network(self, network_id: int) -> Network:
+        """The engine network of record `network_id` (built once per process)."""
+        ...
+
+    def assignment_view(self, vehicle_id: str) -> AssignmentView:
+        """The service state, the current network's id, the vehicle's token digest and order,
+        the plan of the assignments' horizon and the placed count, in one snapshot: one
+        statement on a database, so that the hot read of a vehicle's order is one round
+        trip."""
         ...
 
     def network_row(self) -> NetworkRow:

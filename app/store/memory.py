@@ -18,6 +18,7 @@ import numpy as np
 
 from app.engine import Network
 from app.store import (
+    AssignmentView,
     FleetRow,
     HailRow,
     NetworkRow,
@@ -133,6 +134,24 @@ class MemoryStore:
 
     def current_network(self) -> tuple[int, Network]:
         return self._t.network_id, self._t.network
+
+    def network(self, network_id: int) -> Network:
+        if network_id != self._t.network_id:
+            raise ValueError(f"no network record {network_id}")
+        return self._t.network
+
+    def assignment_view(self, vehicle_id: str) -> AssignmentView:
+        t = self._t
+        plan = t.plans.get(t.assigned_horizon)
+        return AssignmentView(
+            state=self.state(),
+            network_id=t.network_id,
+            token_hash=t.token_hashes.get(vehicle_id),
+            order=t.orders.get(vehicle_id),
+            plan_status=None if plan is None else plan.status,
+            plan_vehicles=None if plan is None else plan.n_vehicles,
+            placed=self.placed_count(),
+        )
 
     def network_row(self) -> NetworkRow:
         t = self._t

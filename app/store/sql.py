@@ -54,6 +54,7 @@ from app.models import (
     Vehicle,
 )
 from app.store import (
+    AssignmentView,
     FleetRow,
     HailRow,
     NetworkCache,
@@ -383,6 +384,27 @@ _P_PLAN = Precompiled(
     )
 )
 
+_NET_ID = select(NetworkRecord.id).where(NetworkRecord.current).scalar_subquery()
+_VIEW_PLAN = select(PlanRecord.status, PlanRecord.n_vehicles).where(
+    PlanRecord.network_id == _NET_ID, PlanRecord.horizon == ServiceState.assigned_horizon
+)
+# Every read of a vehicle's order, in one statement (one snapshot on either database).
+_P_VIEW = Precompiled(
+    select(
+        *_STATE_SELECT.selected_columns,
+        _NET_ID,
+        select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id")).scalar_subquery(),
+        _VIEW_PLAN.with_only_columns(PlanRecord.status).scalar_subquery(),
+        _VIEW_PLAN.with_only_columns(PlanRecord.n_vehicles).scalar_subquery(),
+        _PLACED.scalar_subquery(),
+        *_ORDER_COLUMNS,
+    )
+    .select_from(
+        ServiceState.__table__.outerjoin(Assignment, Assignment.vehicle_id == bindparam("b_id"))
+    )
+    .where(ServiceState.id == 1)
+)
+
 
 def _order(row: Any) -> OrderRow:
     return OrderRow(row[0], row[1], row[2], row[3], tuple(json.loads(row[4])), row[5])
@@ -481,6 +503,30 @@ class SqlStore:
             ).one()
             entry = self._networks.build(record_id, name, data)
         return entry
+
+    def network(self, network_id: int) -> Network:
+        entry = self._networks.known(network_id)
+        if entry is None:
+            found = self.session.execute(
+                select(NetworkRecord.name, NetworkRecord.data).where(NetworkRecord.id == network_id)
+            ).first()
+            if found is None:
+                raise ValueError(f"no network record {network_id}")
+            entry = self._networks.build(network_id, found[0], found[1])
+        return entry[1]
+
+    def assignment_view(self, vehicle_id: str) -> AssignmentView:
+        row = _P_VIEW.execute(self._conn, {"b_id": vehicle_id}).one()
+        order = None if row[11] is None else _order(row[11:])
+        return AssignmentView(
+            state=StateRow(float(row[0]), bool(row[1]), row[2], row[3], row[4], row[5]),
+            network_id=int(row[6]),
+            token_hash=None if row[7] is None else str(row[7]),
+            order=order,
+            plan_status=row[8],
+            plan_vehicles=row[9],
+            placed=int(row[10]),
+        )
 
     def network_row(self) -> NetworkRow:
         return self._current()[0]

@@ -10,12 +10,13 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import create_engine, update
+from sqlalchemy import create_engine, event, update
 
 from app.dispatching import service
 from app.dispatching.service import Dispatcher
 from app.models import PlanRecord
 from app.runtime import Runtime
+from app.store import _driver
 from app.store.sql import SqlStores
 from tests.conftest import ViewerClient, register
 
@@ -392,3 +393,38 @@ def test_the_default_planner_is_pooled_served(database_url: str) -> None:
         assert plan["planner"] == "pooled_served"
         # Nothing observed yet: the pooled prior is the configured one.
         assert plan["pooled_prior"] == plan["prior"]
+
+
+def test_a_current_order_is_read_in_one_statement(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The hot read: once the plan is made and the orders are current, a vehicle's read is
+    one statement (token, clock, plan and order in one snapshot), and answers as before."""
+    node = client.get("/v1/network").json()["nodes"][3]["id"]
+    vid, auth = register(client)
+    _report(client, vid, auth, 1, node, 5.0)
+    first = client.get(f"/v1/vehicles/{vid}/assignment", headers=auth)
+    assert first.status_code == 200, first.text
+    statements: list[str] = []
+    run_sql = _driver.run_sql
+
+    def counted(conn: Any, sql: str, args: Any, *, many: bool) -> Any:
+        statements.append(sql)
+        return run_sql(conn, sql, args, many=many)
+
+    def executed(*args: Any) -> None:
+        statements.append(args[2])
+
+    monkeypatch.setattr(_driver, "run_sql", counted)
+    engine = client.app.state.runtime.stores.engine  # type: ignore[attr-defined]
+    event.listen(engine, "before_cursor_execute", executed)
+    try:
+        again = client.get(f"/v1/vehicles/{vid}/assignment", headers=auth)
+    finally:
+        event.remove(engine, "before_cursor_execute", executed)
+    assert again.json() == first.json()
+    assert len(statements) == 1, statements
+    # A refused read still goes the long way, and is refused as before.
+    other, other_auth = register(client)
+    r = client.get(f"/v1/vehicles/{vid}/assignment", headers=other_auth)
+    assert (r.status_code, r.json()["error"]) == (403, "forbidden"), r.text

@@ -27,7 +27,7 @@ from app.observations.schemas import BatchCreate
 from app.observations.service import ingest
 from app.scenarios import paper_campus_network_data
 from app.settings import Settings
-from app.store import OrderRow
+from app.store import AssignmentView, OrderRow
 from app.store.memory import MemoryStores
 from app.vehicles import service as vehicles_service
 from tests.conftest import ViewerClient, make_settings
@@ -118,6 +118,19 @@ def _every_other_read(store: Any, settings: Settings, vehicle_id: str) -> list[A
     ]
 
 
+def _view(view: AssignmentView) -> tuple[Any, ...]:
+    """A vehicle's assignment view, revisions as whether they agree (the service's start-up
+    network load bumps them once more) and without the network's id."""
+    state = view.state
+    return (
+        (state.clock, state.started, state.assigned_horizon),
+        state.assigned_revision == state.fleet_revision,
+        view.token_hash,
+        view.order,
+        (view.plan_status, view.plan_vehicles, view.placed),
+    )
+
+
 def _run(ctx: Any, script: list[tuple[str, dict[str, Any]]]) -> list[Any]:
     with ctx.stores.write() as store:
         for v in VEHICLES:
@@ -129,9 +142,17 @@ def _run(ctx: Any, script: list[tuple[str, dict[str, Any]]]) -> list[Any]:
         with ctx.stores.write() as store:
             ack = ingest(store, ctx, v, BatchCreate.model_validate(body))
         seen.append(ack.model_dump())
+        with ctx.stores.read() as store:
+            view = store.assignment_view(v)
+            seen.append(_view(view))
+            quick = dispatcher.assignment_if_current(store, view, v)
+            seen.append(None if quick is None else quick.model_dump())
         current = dispatcher.refresh()
         with ctx.stores.read() as store:
-            seen.append(dispatcher.assignment(store, current, v).model_dump())
+            slow = dispatcher.assignment(store, current, v)
+            # Brought up to date: the one-snapshot read answers as the long way does.
+            assert dispatcher.assignment_if_current(store, store.assignment_view(v), v) == slow
+            seen.append(slow.model_dump())
         if body["seq"] % 5 == 0:
             with ctx.stores.read() as store:
                 seen.append([a.model_dump() for a in dispatcher.assignments(store, current)])
