@@ -148,9 +148,12 @@ def test_concurrent_vehicles_lose_no_update(
         assert stored_watermarks(database_url) == marks
         for name in ("pedestrians", "window_us", "customers", "hails"):
             assert getattr(stored.clean(), name) == getattr(summed.clean(), name), name
-        # Co-located shuttles: the hot nodes count far fewer than the sums of the reports.
+        # Co-located shuttles: the hot nodes count far fewer than the sums of the reports.  (One
+        # node may count 0: when the first window applied there is the latest one, which may
+        # have seen nobody, it counts alone.)
         for node in nodes[:3]:
-            assert 0 < stored.non_customers[node] < summed.non_customers[node] / 2
+            assert stored.non_customers[node] < summed.non_customers[node] / 2
+        assert sum(stored.non_customers[node] for node in nodes[:3]) > 0
         assert marks == dict.fromkeys(nodes[:3], BATCHES * 1_000_000)
         log = logged_batches(database_url)
         assert len(log) == VEHICLES * BATCHES and all(n == 1 for n, _ in log.values())
