@@ -69,6 +69,14 @@ class Settings(BaseSettings):
         "clock, so that posteriors follow demand that changes through the day; unset or 'off': "
         "never forget (the paper)",
     )
+    node_window_rates: bool = Field(
+        True,
+        description="for the planners beyond the paper's, a node's pedestrian rate learns from "
+        "its observation windows too: the customers and non-customers seen there over the time "
+        "watched, an empty wait included (app.engine.watched_node_rates); turn it off if "
+        "waiting shuttles also report counts on the node's outgoing links, which would count "
+        "the same pedestrians twice",
+    )
     max_batch_items: int = Field(1000, ge=1)
     max_body_bytes: int = Field(2_000_000, ge=1024)
     group_commit_max: int = Field(

@@ -106,13 +106,16 @@ class DispatchOptions:
 
     def settings(self, network: Network, horizon_s: float) -> dict[str, Any]:
         """The prior as :class:`app.settings.Settings` fields, resolved (so the dispatcher and
-        the world's stationary counter start from the same numbers)."""
+        the world's stationary counter start from the same numbers); with the
+        `waiting_link_counts` sensor, node windows do not inform node rates (a waiting shuttle
+        then counts the same pedestrians on the node's links)."""
         p = self.prior(network, horizon_s)
         return {
             "prior_link_alpha": p.link_alpha,
             "prior_link_beta": p.link_beta,
             "prior_fraction_a": p.fraction_a,
             "prior_fraction_b": p.fraction_b,
+            "node_window_rates": not self.waiting_link_counts,
         }
 
     def environment(self) -> dict[str, str]:
@@ -126,6 +129,8 @@ class DispatchOptions:
         }
         if self.prior_link_alpha is not None:
             env["HAILFLEET_PRIOR_LINK_ALPHA"] = repr(self.prior_link_alpha)
+        if self.waiting_link_counts:
+            env["HAILFLEET_NODE_WINDOW_RATES"] = "false"
         return env
 
     @classmethod

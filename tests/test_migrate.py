@@ -20,7 +20,7 @@ from app.models import Base, ServiceState
 from tests.conftest import PG_ENV, scratch_postgres
 
 TABLES = set(Base.metadata.tables)
-HEAD = "0006"
+HEAD = "0007"
 
 
 @pytest.fixture(params=["sqlite", "postgres"])

@@ -165,8 +165,9 @@ class LinkPosteriorPublic(BaseModel):
 
 class NodePosteriorPublic(BaseModel):
     """A node's demand: the pedestrian rate of its outgoing links summed (a Gamma(alpha, beta)
-    of the same mean and variance) and the Beta(a, b) posterior of the fraction of them who
-    hail."""
+    of the same mean and variance), updated with the pedestrians seen at the node over the time
+    it was watched (unless HAILFLEET_NODE_WINDOW_RATES is off), and the Beta(a, b) posterior of
+    the fraction of them who hail."""
 
     model_config = _example(
         {
@@ -181,6 +182,7 @@ class NodePosteriorPublic(BaseModel):
             "expected_customers": 7.57,
             "customers": 0.0,
             "non_customers": 1.0,
+            "observed_s": 10.0,
             "evidence_time": 124.0,
             "evidence_age_s": 16.0,
         }
@@ -197,6 +199,11 @@ class NodePosteriorPublic(BaseModel):
     expected_customers: float = Field(description="over one horizon")
     customers: float = Field(description="picked up (weighted by age when forgetting is on)")
     non_customers: float = Field(description="seen at the node (weighted likewise)")
+    observed_s: float = Field(
+        0.0,
+        description="seconds the node was watched, each instant once however many shuttles "
+        "watched it (weighted likewise)",
+    )
     evidence_time: float | None = Field(
         None,
         description="event time of the node's newest evidence: a count on one of its outgoing "

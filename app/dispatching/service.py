@@ -62,6 +62,7 @@ from app.engine import (
     planning_prior,
     route_ahead,
     route_done,
+    watched_node_rates,
 )
 from app.errors import Invalid, NotFound
 from app.observations.forgetting import Forgetting, forgetting_of
@@ -79,6 +80,7 @@ from app.store import (
 from app.vocabulary import ORDER_OF_ASSIGNMENT, OrderKind
 
 __all__ = [
+    "PAPER_PLANNERS",
     "Current",
     "Dispatcher",
     "beliefs_of",
@@ -88,6 +90,8 @@ __all__ = [
     "fit_plan",
     "forgotten",
     "hail_of",
+    "node_evidence",
+    "node_rate_beliefs",
     "planner_prior",
     "prior_of",
     "replan_due",
@@ -199,7 +203,7 @@ def current_beliefs(
 def forgotten(
     stats: Stats, forgetting: Forgetting, sums: Iterable[tuple[str, int, int, int]], *, at: float
 ) -> Stats:
-    """`stats` with its four sums weighted by age at clock `at`, from the stored forgetting sums.
+    """`stats` with its five sums weighted by age at clock `at`, from the stored forgetting sums.
 
     Parameters
     ----------
@@ -221,6 +225,7 @@ def forgotten(
         "window_us": np.zeros_like(stats.window_s),
         "customers": np.zeros_like(stats.customers),
         "non_customers": np.zeros_like(stats.non_customers),
+        "node_window_us": np.zeros_like(stats.node_window_s),
     }
     for (stat, index), pairs in by_key.items():
         out[stat][index] = forgetting.weighted(pairs, at=at)
@@ -230,7 +235,46 @@ def forgotten(
         window_s=out["window_us"] / 1e6,
         customers=out["customers"],
         non_customers=out["non_customers"],
+        node_window_s=out["node_window_us"] / 1e6,
     )
+
+
+def node_rate_beliefs(
+    settings: Settings, planner: Planner, net: Network, stats: Stats, beliefs: Beliefs
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Every node's pedestrian-rate belief ``Gamma(alpha, beta)``: its links' (the paper's),
+    and for the planners beyond the paper, with ``HAILFLEET_NODE_WINDOW_RATES`` (on by
+    default), updated with the arrivals seen at the node over the time it was watched
+    (:func:`app.engine.watched_node_rates`).
+
+    A pickup is an arrival seen at the node too; one made by a passing explorer, outside any
+    window, adds to the arrivals without adding watched time, which can only make the node
+    look busier than its windows say.
+    """
+    alpha, beta = beliefs.node_rates(net.link_origin)
+    evidence = node_evidence(settings, planner, stats)
+    if evidence is None:
+        return alpha, beta
+    return watched_node_rates(alpha, beta, *evidence)
+
+
+PAPER_PLANNERS: frozenset[Planner] = frozenset(
+    {"chance_constrained", "expected_value", "sensing", "oracle"}
+)
+"""The paper's planners: they plan on the paper's posteriors (no pooled prior, node rates from
+the links alone)."""
+
+
+def node_evidence(
+    settings: Settings, planner: Planner, stats: Stats
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None:
+    """The arrivals seen at each node and the time it was watched, as
+    :func:`app.engine.forecast` takes them (``node_arrivals``, ``node_window_s``); None for the
+    paper's planners (:data:`PAPER_PLANNERS`) and when ``HAILFLEET_NODE_WINDOW_RATES`` is
+    off."""
+    if planner in PAPER_PLANNERS or not settings.node_window_rates:
+        return None
+    return stats.customers + stats.non_customers, stats.node_window_s
 
 
 def evidence_times(net: Network, stats: Stats) -> npt.NDArray[np.float64]:
@@ -455,10 +499,11 @@ class Dispatcher:
             by_id = self.true_counts(horizon)
             true_counts = np.array([by_id.get(n, 0) for n in net.node_ids], dtype=np.float64)
         with self.stores.write() as store:
-            _, beliefs = current_beliefs(s, self.planner, store, network_id, net)
+            stats, beliefs = current_beliefs(s, self.planner, store, network_id, net)
             n_free = store.free_placed_count()
             n_placed = store.placed_count()
             chance = self.planner == "chance_constrained"
+            evidence = node_evidence(s, self.planner, stats)
             # The chance-constrained costs need the CDF only up to mass eta (and 2 x fleet).
             fc = forecast(
                 net,
@@ -467,6 +512,8 @@ class Dispatcher:
                 min_count=2 * n_free,
                 with_cdf=chance,
                 mass=s.eta if chance else 1.0 - 1e-9,
+                node_arrivals=None if evidence is None else evidence[0],
+                node_window_s=None if evidence is None else evidence[1],
             )
             plan = plan_allocation(
                 fc,
@@ -490,7 +537,7 @@ class Dispatcher:
                 n_vehicles=n_placed,
             )
             store.state(for_update=True)  # the assigner's lock, as refresh() takes it
-            self._assign(store, net, beliefs, plan.vehicles, horizon)
+            self._assign(store, net, stats, beliefs, plan.vehicles, horizon)
 
     # -- assignments ---------------------------------------------------------------------
 
@@ -498,6 +545,7 @@ class Dispatcher:
         self,
         store: Store,
         net: Network,
+        stats: Stats,
         beliefs: Beliefs,
         plan: np.ndarray,
         horizon: int,
@@ -518,7 +566,7 @@ class Dispatcher:
             dtype=np.intp,
         )
         if int(np.sum(plan)) > int(free.sum()):
-            alpha, beta = beliefs.node_rates(net.link_origin)
+            alpha, beta = node_rate_beliefs(self.ctx.settings, self.planner, net, stats, beliefs)
             expected = beliefs.node_a / (beliefs.node_a + beliefs.node_b) * alpha / beta
             plan = fit_plan(plan, slots[free], expected)
         nodes = np.array([v.node_index for v in placed], dtype=np.intp)
@@ -643,11 +691,11 @@ class Dispatcher:
                 # Locked: a concurrent assigner (another request or worker) waits, then sees
                 # the assignment done.
                 if _stale(store.state(for_update=True), horizon):
-                    _, beliefs = current_beliefs(
+                    stats, beliefs = current_beliefs(
                         self.ctx.settings, self.planner, store, current.network_id, net
                     )
                     vehicles = np.array(current.plan.vehicles, dtype=np.int64)
-                    self._assign(store, net, beliefs, vehicles, horizon)
+                    self._assign(store, net, stats, beliefs, vehicles, horizon)
         return current
 
     def assignment_if_current(
@@ -759,7 +807,7 @@ class Dispatcher:
 
     def node_posteriors(self, store: Store) -> list[NodePosteriorPublic]:
         net, stats, bel = self._beliefs(store)
-        alpha, beta = bel.node_rates(net.link_origin)
+        alpha, beta = node_rate_beliefs(self.ctx.settings, self.planner, net, stats, bel)
         mean, var = gamma_mean_var(alpha, beta)
         a, b = bel.node_a, bel.node_b
         frac = a / (a + b)
@@ -778,6 +826,7 @@ class Dispatcher:
                 expected_customers=float(frac[i] * mean[i] * self.horizon_s),
                 customers=float(stats.customers[i]),
                 non_customers=float(stats.non_customers[i]),
+                observed_s=float(stats.node_window_s[i]),
                 evidence_time=_time_or_none(seen[i]),
                 evidence_age_s=_age(clock, seen[i]),
             )
@@ -792,7 +841,7 @@ class Dispatcher:
             raise NotFound(f"no node {node_id!r}", field="node_id") from None
         if not 0 <= max_count <= 1000:
             raise Invalid("max_count must be in [0, 1000]", field="max_count")
-        alpha, beta = bel.node_rates(net.link_origin)
+        alpha, beta = node_rate_beliefs(self.ctx.settings, self.planner, net, stats, bel)
         args = (alpha[n], beta[n], bel.node_a[n], bel.node_b[n], self.horizon_s, max_count)
         return ForecastPublic(
             node=node_id,

@@ -47,6 +47,7 @@ from app.engine.posterior import (
     node_rates,
     update_fractions,
     update_link_rates,
+    watched_node_rates,
 )
 
 __all__ = [
@@ -96,4 +97,5 @@ __all__ = [
     "update_fractions",
     "update_link_rates",
     "variance_reduction",
+    "watched_node_rates",
 ]

@@ -25,7 +25,11 @@ customer there who arrived in the last ``t_wait`` seconds.  Its expected catch p
 :func:`explorer_value`, is the price of every vehicle kept waiting.  The model leaves out what
 either kind of vehicle learns (waiting watches one node closely, exploring many links
 briefly); the pooled prior (:func:`~app.engine.pooled_prior`) is what keeps unwatched places
-from looking empty.
+from looking empty.  What a vehicle watching a node sees of that node's pedestrian rate (an
+empty window included) reaches the posterior only when the caller gives
+:func:`~app.engine.forecast` its node evidence (:func:`~app.engine.watched_node_rates`);
+without it a vehicle waiting where nobody arrives changes no belief, and the plan that sent
+it there repeats every horizon.
 """
 
 from __future__ import annotations

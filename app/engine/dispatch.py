@@ -24,7 +24,7 @@ from app.engine._validation import integer, real_array
 from app.engine.assignment import Assignment, assign_vehicles
 from app.engine.network import Network
 from app.engine.planning import allocate, chance_cost_matrix, expected_value_cost, sensing_plan
-from app.engine.posterior import Beliefs, Prior
+from app.engine.posterior import Beliefs, Prior, watched_node_rates
 
 __all__ = [
     "PLANNERS",
@@ -135,6 +135,8 @@ def forecast(
     min_count: int = 0,
     with_cdf: bool = True,
     mass: float = _CDF_MASS,
+    node_arrivals: npt.ArrayLike | None = None,
+    node_window_s: npt.ArrayLike | None = None,
 ) -> Forecast:
     """Predict customer arrivals at every node over a horizon.
 
@@ -158,6 +160,13 @@ def forecast(
         chance-constrained costs of ``v <= V`` vehicles at risk threshold ``eta`` are exact
         with ``mass=eta`` and ``min_count >= 2 V``: the interval ``[0, max(2v, q_eta)]``
         always satisfies the constraint, so the minimal one never reaches past the range.
+    node_arrivals, node_window_s : array_like, shape (N,), optional
+        Customers plus non-customers seen at each node and the total length of the node
+        windows they were seen in (seconds), given together.  Each node's pedestrian rate is
+        then its links' Welch-Satterthwaite belief updated with them
+        (:func:`~app.engine.watched_node_rates`: what a vehicle watching a node learns about
+        its rate, an empty window included).  Without them: the links' belief alone, the
+        paper's.
 
     Returns
     -------
@@ -166,8 +175,9 @@ def forecast(
     Raises
     ------
     ValueError
-        If `horizon` is not positive and finite, `min_count` is negative, or the beliefs do not
-        match the network's link and node counts.
+        If `horizon` is not positive and finite, `min_count` is negative, the beliefs do not
+        match the network's link and node counts, or only one of `node_arrivals` and
+        `node_window_s` is given.
 
     Examples
     --------
@@ -188,7 +198,11 @@ def forecast(
             f"beliefs has {beliefs.n_links} links and {beliefs.n_nodes} nodes, the network "
             f"{network.n_links} and {network.n_nodes}"
         )
+    if (node_arrivals is None) != (node_window_s is None):
+        raise ValueError("node_arrivals and node_window_s must be given together")
     alpha, beta = beliefs.node_rates(network.link_origin)
+    if node_arrivals is not None and node_window_s is not None:
+        alpha, beta = watched_node_rates(alpha, beta, node_arrivals, node_window_s)
     a, b = np.asarray(beliefs.node_a), np.asarray(beliefs.node_b)
     mean = a / (a + b) * alpha / beta * horizon
     if not with_cdf:
@@ -401,6 +415,8 @@ def plan_step(
     true_counts: npt.ArrayLike | None = None,
     hail: HailModel | None = None,
     rng: np.random.Generator | None = None,
+    node_arrivals: npt.ArrayLike | None = None,
+    node_window_s: npt.ArrayLike | None = None,
 ) -> StepResult:
     """Plan one horizon: posteriors, forecast, allocation, assignment and exploration.
 
@@ -426,6 +442,8 @@ def plan_step(
         `network`.
     rng : numpy.random.Generator, optional
         The Thompson planner's draws (required by it).
+    node_arrivals, node_window_s : array_like, optional
+        What vehicles saw at the nodes themselves, as :func:`forecast` takes it.
 
     The pooled planners expect `beliefs` made under :func:`planning_prior`.
 
@@ -452,7 +470,15 @@ def plan_step(
     free = np.asarray(vehicle_free, dtype=bool).reshape(-1)
     n_free = int(free.sum())
     chance = planner == "chance_constrained"
-    fc = forecast(network, beliefs, horizon=horizon, min_count=n_free, with_cdf=chance)
+    fc = forecast(
+        network,
+        beliefs,
+        horizon=horizon,
+        min_count=n_free,
+        with_cdf=chance,
+        node_arrivals=node_arrivals,
+        node_window_s=node_window_s,
+    )
     if hail is None and planner in _SERVED_PLANNERS:
         hail = hail_model(network)
     plan = plan_allocation(

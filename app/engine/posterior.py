@@ -31,6 +31,7 @@ __all__ = [
     "node_rates",
     "update_fractions",
     "update_link_rates",
+    "watched_node_rates",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -325,6 +326,67 @@ def node_rates(
             f"link_origin gives no outgoing link for node(s) {np.nonzero(empty)[0][:10].tolist()}"
         )
     return mean_n * mean_n / var_n, mean_n / var_n
+
+
+def watched_node_rates(
+    alpha_n: npt.ArrayLike,
+    beta_n: npt.ArrayLike,
+    arrivals: npt.ArrayLike,
+    window_s: npt.ArrayLike,
+) -> tuple[FloatArray, FloatArray]:
+    """Each node's pedestrian-rate belief updated with what vehicles saw at the node itself.
+
+    The rule, from the paper's model: pedestrians "traveling along links will generate
+    arrivals at the origin node of that link, with node arrival rates
+    ``lambda_n = sum_{l in l(n, .)} mu_l``", and a node's arrivals are split into customers and
+    non-customers by its fraction ``p_n``.  So the arrivals a vehicle observes at node ``n``
+    over a window of ``w`` seconds, customers ``k`` and non-customers ``m``, are a
+    Poisson count ``k + m ~ Pois(lambda_n w)``: evidence on ``lambda_n``, as a link count is on
+    ``mu_l``.  With the node's belief from its links, ``Gamma(alpha_n, beta_n)``
+    (:func:`node_rates`), as the prior of ``lambda_n``, the update is the paper's conjugate
+    one, ``Gamma(alpha_n + k + m, beta_n + w)`` summed over the node's windows.
+
+    The paper's planners use the node windows only for the fraction (``k`` and ``m`` update
+    ``Beta(a_n, b_n)``), where an empty window counts nothing: a vehicle waiting all day at a
+    node where nobody arrives leaves that node's belief where it was, and the planner that
+    sent it there sends it again every horizon.  Here the empty window is evidence that the
+    node is quiet.
+
+    Parameters
+    ----------
+    alpha_n, beta_n : array_like, shape (N,)
+        The nodes' Gamma beliefs from their links (shape, rate in seconds), ``> 0``.
+    arrivals : array_like, shape (N,)
+        Customers plus non-customers observed at each node, ``>= 0``.
+    window_s : array_like, shape (N,)
+        Total length of the node-observation windows they were counted in, seconds,
+        ``>= 0``; windows must not overlap (each arrival counted once) and must not be the
+        same watch that also reported the node's outgoing links (a waiting vehicle's link
+        counts), which would count the same pedestrians twice.
+
+    Returns
+    -------
+    alpha_n, beta_n : ndarray
+        Shape ``(N,)``.
+
+    Raises
+    ------
+    ValueError
+        If a value is out of range or the lengths differ; the message names the argument.
+
+    Examples
+    --------
+    A node whose links suggest 1 pedestrian a minute, watched for an hour with nobody seen:
+
+    >>> al, be = watched_node_rates([1.0], [60.0], [0], [3600.0])
+    >>> round(float(al[0] / be[0] * 60), 4)
+    0.0164
+    """
+    al = real_array(alpha_n, "alpha_n", positive=True)
+    be = real_array(beta_n, "beta_n", shape=al.shape, positive=True)
+    k = real_array(arrivals, "arrivals", shape=al.shape, nonnegative=True)
+    w = real_array(window_s, "window_s", shape=al.shape, nonnegative=True)
+    return al + k, be + w
 
 
 def _frozen(arr: FloatArray) -> FloatArray:

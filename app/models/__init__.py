@@ -75,7 +75,7 @@ class NodeStat(Base):
     ``observed_until_us`` is the node's watermark: the latest end (event time, us) of a
     node-observation window counted there, 0 before any.  A window counts only its part after
     it, so pedestrians seen by several shuttles at once count once
-    (:mod:`app.observations.windows`).
+    (:mod:`app.observations.windows`); ``window_us`` sums those parts, the time watched.
     """
 
     __tablename__ = "node_stats"
@@ -85,6 +85,7 @@ class NodeStat(Base):
     customers: Mapped[int] = mapped_column(BigInteger, default=0)
     non_customers: Mapped[int] = mapped_column(BigInteger, default=0)
     observed_until_us: Mapped[int] = mapped_column(BigInteger, default=0, server_default="0")
+    window_us: Mapped[int] = mapped_column(BigInteger, default=0, server_default="0")
 
 
 class ForgettingSum(Base):

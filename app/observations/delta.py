@@ -154,19 +154,32 @@ def count_node_windows(
 ) -> None:
     """Count the node windows of `delta` against the nodes' `watermarks` (0 if absent).
 
-    Sets ``delta.node_non_customers`` (the clipped counts, zeros included) and
+    Sets ``delta.node_non_customers`` (the clipped counts, zeros included),
+    ``delta.node_window_us`` (the time watched that was not counted yet) and
     ``delta.node_observed_until`` (the new watermarks) by
     :func:`app.observations.windows.count_windows`; ingest calls it with the stored
     watermarks, the log replay with those of the batches replayed before.  With `forgetting`,
-    what each window counted is weighed by the window's end into ``delta.decay``.
+    what each window counted and watched is weighed by the window's end into ``delta.decay``.
     """
     each: list[int] | None = None if forgetting is None else []
-    counted, delta.node_observed_until = count_windows(delta.node_windows, watermarks, each=each)
+    watched: list[int] = []
+    counted, delta.node_observed_until = count_windows(
+        delta.node_windows, watermarks, each=each, watched=watched
+    )
     delta.node_non_customers = Counter(counted)
+    delta.node_window_us = Counter()
+    for w, us in zip(delta.node_windows, watched, strict=True):
+        delta.node_window_us[w[0]] += us
     if forgetting is not None and each is not None:
         add_terms(
             delta.decay,
             forgetting,
             "non_customers",
             ((w[0], n, w[2] / 1e6) for w, n in zip(delta.node_windows, each, strict=True)),
+        )
+        add_terms(
+            delta.decay,
+            forgetting,
+            "node_window_us",
+            ((w[0], us, w[2] / 1e6) for w, us in zip(delta.node_windows, watched, strict=True)),
         )

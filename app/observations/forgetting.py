@@ -44,9 +44,9 @@ FRACTION_BITS = 44
 EPOCH_HALF_LIVES = 8
 READ_EPOCHS = 16
 
-STATS = ("pedestrians", "window_us", "customers", "non_customers")
-"""The statistics that forget: a link's pedestrians and window, a node's customers and
-non-customers (the names of :class:`app.store.Stats`' fields, the window in us)."""
+STATS = ("pedestrians", "window_us", "customers", "non_customers", "node_window_us")
+"""The statistics that forget: a link's pedestrians and window, a node's customers,
+non-customers and time watched (the names of :class:`app.store.Stats`' fields, times in us)."""
 
 
 @dataclass(frozen=True, slots=True)

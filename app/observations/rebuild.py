@@ -70,6 +70,7 @@ class _Replay:
     cus: Counter[int] = field(default_factory=Counter)
     non: Counter[int] = field(default_factory=Counter)
     marks: dict[int, int] = field(default_factory=dict)  # node watermarks so far
+    watched: Counter[int] = field(default_factory=Counter)  # node window time, us
     link_last: dict[int, int] = field(default_factory=dict)
     hails: Counter[tuple[int, int]] = field(default_factory=Counter)
     decay: Counter[tuple[str, int, int]] = field(default_factory=Counter)
@@ -96,6 +97,7 @@ def _replay(
         out.win.update(d.link_window_us)
         out.cus.update(d.node_customers)
         out.non.update(d.node_non_customers)
+        out.watched.update(d.node_window_us)
         out.hails.update(d.hails)
         out.decay.update(d.decay)
         for i, last in d.link_last_us.items():
@@ -154,7 +156,9 @@ def rebuild(
         out.batches += r.batches
         links = {i: (r.ped[i], r.win[i], r.link_last.get(i, -1)) for i in range(net.n_links)}
         _reconcile(log, out, network_id, "link", net.link_ids, links, fix=fix)
-        nodes = {i: (r.cus[i], r.non[i], r.marks.get(i, 0)) for i in range(net.n_nodes)}
+        nodes = {
+            i: (r.cus[i], r.non[i], r.marks.get(i, 0), r.watched[i]) for i in range(net.n_nodes)
+        }
         _reconcile(log, out, network_id, "node", net.node_ids, nodes, fix=fix)
         if log.hails(network_id) != dict(r.hails):
             out.differences.append(f"network {network_id}: hail counters differ from the log")

@@ -81,6 +81,7 @@ def count_windows(
     watermarks: Mapping[int, int],
     *,
     each: list[int] | None = None,
+    watched: list[int] | None = None,
 ) -> tuple[dict[int, int], dict[int, int]]:
     """Count `windows`, in the order given, against the nodes' `watermarks`.
 
@@ -95,6 +96,10 @@ def count_windows(
     each
         If given, what each window counted is appended to it, in the order of `windows` (a
         forgetting service weighs each by its own time).
+    watched
+        If given, the time each window watched that was not counted yet (its part after the
+        watermark, us) is appended to it, in the order of `windows`: the exposure of the
+        pedestrians it counted, which the node's pedestrian rate is learned from.
 
     Returns
     -------
@@ -112,6 +117,10 @@ def count_windows(
     ({4: 7}, {4: 40000000})
     >>> count_windows(w, {4: 40_000_000})  # all counted already
     ({4: 0}, {4: 40000000})
+    >>> seen = []
+    >>> _ = count_windows(w, {}, watched=seen)
+    >>> seen  # 30 s, nothing new, then the third window's last 10 s
+    [30000000, 0, 10000000]
     """
     counted: dict[int, int] = {}
     marks: dict[int, int] = {}
@@ -121,4 +130,6 @@ def count_windows(
         counted[node] = counted.get(node, 0) + add
         if each is not None:
             each.append(add)
+        if watched is not None:
+            watched.append(max(0, end - max(start, mark)))
     return counted, marks

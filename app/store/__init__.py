@@ -137,12 +137,13 @@ class AssignmentView:
 
 @dataclass(frozen=True, slots=True)
 class Stats:
-    """Sufficient statistics of every link and node of a network (window in seconds).
+    """Sufficient statistics of every link and node of a network (windows in seconds).
 
     ``link_last_s`` is the latest event time of a count on each link, ``node_last_s`` the
-    latest end of a node-observation window counted at each node (NaN: none yet).  Weighted
-    by age (:mod:`app.observations.forgetting`) the four sums are floats; as stored they are
-    exact counts.
+    latest end of a node-observation window counted at each node (NaN: none yet), and
+    ``node_window_s`` the time the node's windows watched, each instant once (the exposure of
+    its customers and non-customers).  Weighted by age (:mod:`app.observations.forgetting`)
+    the five sums are floats; as stored they are exact counts.
     """
 
     pedestrians: np.ndarray
@@ -151,6 +152,7 @@ class Stats:
     non_customers: np.ndarray
     link_last_s: np.ndarray
     node_last_s: np.ndarray
+    node_window_s: np.ndarray
 
 
 class Store(Protocol):

@@ -57,6 +57,9 @@ class Delta:
     # their nodes' watermarks, and the nodes' new watermarks (us).
     node_non_customers: Counter[int] = field(default_factory=Counter)
     node_observed_until: dict[int, int] = field(default_factory=dict)
+    # ... and the time they watched that was not counted yet (us): the exposure of those
+    # pedestrians, customers of pickups there included, on the node's pedestrian rate.
+    node_window_us: Counter[int] = field(default_factory=Counter)
     # Every node observation as (node index, start us, end us, non-customers), in the order
     # they are applied: by time, then position in the batch.
     node_windows: list[NodeWindow] = field(default_factory=list)

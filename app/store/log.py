@@ -35,7 +35,11 @@ non_customers, observed_until_us) per node."""
 
 _TABLES: dict[str, tuple[type[LinkStat] | type[NodeStat], str, tuple[str, ...]]] = {
     "link": (LinkStat, "link_index", ("pedestrians", "window_us", "last_us")),
-    "node": (NodeStat, "node_index", ("customers", "non_customers", "observed_until_us")),
+    "node": (
+        NodeStat,
+        "node_index",
+        ("customers", "non_customers", "observed_until_us", "window_us"),
+    ),
 }
 
 

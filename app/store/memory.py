@@ -72,6 +72,7 @@ class _Tables:
     customers: Counter[int] = field(default_factory=Counter)
     non_customers: Counter[int] = field(default_factory=Counter)
     observed_until_us: dict[int, int] = field(default_factory=dict)
+    node_window_us: Counter[int] = field(default_factory=Counter)
     link_last_us: dict[int, int] = field(default_factory=dict)
     decay: Counter[tuple[str, int, int]] = field(default_factory=Counter)
     hails: Counter[tuple[int, int]] = field(default_factory=Counter)
@@ -216,6 +217,7 @@ class MemoryStore:
             (t.customers, delta.node_customers),
             (t.non_customers, delta.node_non_customers),
             (t.observed_until_us, delta.node_observed_until),
+            (t.node_window_us, delta.node_window_us),
             (t.link_last_us, delta.link_last_us),
             (t.decay, delta.decay),
             (t.hails, delta.hails),
@@ -226,6 +228,7 @@ class MemoryStore:
         t.window_us.update(delta.link_window_us)
         t.customers.update(delta.node_customers)
         t.non_customers.update(delta.node_non_customers)
+        t.node_window_us.update(delta.node_window_us)
         for i, mark in delta.node_observed_until.items():
             t.observed_until_us[i] = max(t.observed_until_us.get(i, 0), mark)
         for i, last in delta.link_last_us.items():
@@ -283,7 +286,10 @@ class MemoryStore:
         for i, mark in t.observed_until_us.items():
             if mark > 0:
                 node_last[i] = mark / 1e6
-        return Stats(ped, win, cus, non, link_last, node_last)
+        watched = np.zeros(net.n_nodes)
+        for i, us in t.node_window_us.items():
+            watched[i] = us / 1e6
+        return Stats(ped, win, cus, non, link_last, node_last, watched)
 
     def forgetting_sums(
         self, network_id: int, *, from_epoch: int

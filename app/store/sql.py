@@ -214,6 +214,7 @@ _NODES_MARKED = Precompiled(
         customers=NodeStat.customers + bindparam("b_1"),
         non_customers=NodeStat.non_customers + bindparam("b_2"),
         observed_until_us=func.max(NodeStat.observed_until_us, bindparam("b_3")),
+        window_us=NodeStat.window_us + bindparam("b_4"),
     )
 )
 _MARKS_COLUMNS = (NodeStat.node_index, NodeStat.observed_until_us)
@@ -253,14 +254,17 @@ _LOCK_NODE_WINDOWS = Precompiled(
 
 
 def _pg_bulk_add(
-    table: Any, index: Any, first: Any, second: Any, mark: Any = None
+    table: Any, index: Any, first: Any, second: Any, mark: Any = None, fourth: Any = None
 ) -> tuple[Precompiled, Precompiled]:
     """PostgreSQL statements adding arrays of increments to a statistics table in one go: a
     lock of the rows in index order (concurrent writers then lock them in the same order, so
     they cannot deadlock), then one ``UPDATE ... FROM unnest(...)``.  psycopg's ``executemany``
     costs about 30 us of Python per row.  With `mark`, that column is also moved to the
-    larger of it and the array ``b_3``."""
+    larger of it and the array ``b_3``; with `fourth` (and `mark`), the array ``b_4`` is
+    added to it."""
     names = ("b_i", "b_1", "b_2") if mark is None else ("b_i", "b_1", "b_2", "b_3")
+    if fourth is not None:
+        names = (*names, "b_4")
     arrays = {name: bindparam(name, type_=ARRAY(BigInteger)) for name in names}
     lock = (
         select(index)
@@ -273,10 +277,13 @@ def _pg_bulk_add(
         func.unnest(arrays["b_1"]).label("a"),
         func.unnest(arrays["b_2"]).label("b"),
         *([] if mark is None else [func.unnest(arrays["b_3"]).label("w")]),
+        *([] if fourth is None else [func.unnest(arrays["b_4"]).label("f")]),
     ).subquery("d")
     values = {first: first + d.c.a, second: second + d.c.b}
     if mark is not None:
         values[mark] = func.greatest(mark, d.c.w)
+    if fourth is not None:
+        values[fourth] = fourth + d.c.f
     add = (
         update(table).where(table.c.network_id == bindparam("b_net"), index == d.c.i).values(values)
     )
@@ -299,6 +306,7 @@ _PG_NODES_MARKED = _pg_bulk_add(
     NodeStat.customers,
     NodeStat.non_customers,
     NodeStat.observed_until_us,
+    NodeStat.window_us,
 )
 # Forgetting sums: added to (``hi``, ``lo`` both only grow), or created by the first term.
 _ADD_DECAY = Precompiled(
@@ -612,9 +620,10 @@ class SqlStore:
         # Nodes first, then links: a batch with node windows has locked its node rows already
         # (node_watermarks), and every writer must lock them in the same order (PostgreSQL).
         nodes = (_NODES_MARKED, _PG_NODES_MARKED) if marks else (_NODES, _PG_NODES)
-        for (updates, bulk), first, second, third, unmarked in (
-            (nodes, delta.node_customers, delta.node_non_customers, marks, 0),
-            ((_LINKS, _PG_LINKS), delta.link_pedestrians, delta.link_window_us, None, -1),
+        watched = delta.node_window_us if marks else None
+        for (updates, bulk), first, second, third, unmarked, fourth in (
+            (nodes, delta.node_customers, delta.node_non_customers, marks, 0, watched),
+            ((_LINKS, _PG_LINKS), delta.link_pedestrians, delta.link_window_us, None, -1, None),
         ):
             # Rows in index order: concurrent writers lock them in the same order (PostgreSQL).
             # (Every node of the watermarks has a count, if only 0: no third key set.)
@@ -632,6 +641,8 @@ class SqlStore:
                 # The unmarked value for a node with pickups only: max() keeps its watermark
                 # (never below 0).
                 columns["b_3"] = [third.get(i, unmarked) for i in rows]
+            if fourth is not None:  # marked nodes: the time their windows watched
+                columns["b_4"] = [fourth.get(i, 0) for i in rows]
             if postgres:
                 lock, add = bulk
                 lock.execute(conn, {"b_net": network_id, "b_i": rows})
@@ -690,18 +701,20 @@ class SqlStore:
         cus = np.zeros(net.n_nodes)
         non = np.zeros(net.n_nodes)
         node_last = np.full(net.n_nodes, np.nan)
-        for i, c, n, mark in self._conn.execute(
+        watched = np.zeros(net.n_nodes)
+        for i, c, n, mark, us in self._conn.execute(
             select(
                 NodeStat.node_index,
                 NodeStat.customers,
                 NodeStat.non_customers,
                 NodeStat.observed_until_us,
+                NodeStat.window_us,
             ).where(NodeStat.network_id == network_id)
         ):
-            cus[i], non[i] = c, n
+            cus[i], non[i], watched[i] = c, n, us / 1e6
             if mark > 0:
                 node_last[i] = mark / 1e6
-        return Stats(ped, win, cus, non, link_last, node_last)
+        return Stats(ped, win, cus, non, link_last, node_last, watched)
 
     def forgetting_sums(
         self, network_id: int, *, from_epoch: int

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from app.engine import Beliefs, Network, arrival_cdf, arrival_pmf
+from app.engine import Beliefs, Network, Prior, arrival_cdf, arrival_pmf
 from app.main import create_app
 from app.settings import Settings
 from tests.conftest import ADMIN, ViewerClient, make_settings, register
@@ -152,6 +152,7 @@ def test_node_posteriors_are_the_engines(client: TestClient) -> None:
         node_a=np.array([r["a"] for r in rows]),
         node_b=np.array([r["b"] for r in rows]),
     )
+    # The paper's planner (the client's): node rates from the links alone.
     alpha, beta = beliefs.node_rates(engine_net.link_origin)
     np.testing.assert_allclose([r["alpha"] for r in rows], alpha, rtol=1e-12)
     np.testing.assert_allclose([r["beta"] for r in rows], beta, rtol=1e-12)
@@ -163,8 +164,46 @@ def test_node_posteriors_are_the_engines(client: TestClient) -> None:
         assert r["expected_customers"] == pytest.approx(expected, rel=1e-12)
     seen = next(r for r in rows if r["node"] == node)
     assert (seen["a"], seen["b"], seen["customers"], seen["non_customers"]) == (2.0, 7.0, 1, 6)
+    assert seen["observed_s"] == 10.0  # its one window
+    assert {r["observed_s"] for r in rows if r["node"] != node} == {0.0}
     quiet = next(r for r in rows if r["node"] != node and r["customers"] == 0)
     assert (quiet["a"], quiet["b"]) == (1.0, 1.0)
+
+
+@pytest.mark.parametrize(
+    ("planner", "setting", "informed"),
+    [
+        ("served", True, True),
+        ("served", False, False),
+        ("chance_constrained", True, False),
+    ],
+    ids=["beyond-the-paper", "setting-off", "the-papers-planner"],
+)
+def test_an_empty_wait_lowers_the_node_rate(
+    sqlite_url: str, planner: str, setting: bool, informed: bool
+) -> None:
+    """Ten minutes watched at a node with nobody seen: its pedestrian rate is its links'
+    ``Gamma(alpha_n, beta_n)`` updated with 0 arrivals in 600 s, ``Gamma(alpha_n, beta_n +
+    600)``, far below the links' one a minute; with HAILFLEET_NODE_WINDOW_RATES off, and for the
+    paper's planners, the links' belief alone.  Other nodes keep their links' belief."""
+    settings = make_settings(sqlite_url, planner=planner, node_window_rates=setting)
+    with ViewerClient(create_app(settings, migrate_on_start=False)) as client:
+        net = _net(client)
+        node = net["nodes"][0]["id"]
+        vid, auth = register(client)
+        window = {"node": node, "non_customers": 0, "window_s": 600.0, "time": 600.0}
+        _post(client, vid, auth, _status(1, node, 600.0, node_observations=[window]))
+        rows = {r["node"]: r for r in client.get("/v1/posteriors/nodes").json()}
+    watched, other = rows[node], rows[net["nodes"][1]["id"]]
+    links = Beliefs.initial(len(net["links"]), len(net["nodes"]), prior=Prior(1.0, 60.0))
+    alpha, beta = links.node_rates(Network.from_dict(net).link_origin)
+    assert watched["observed_s"] == 600.0
+    if informed:
+        assert (watched["alpha"], watched["beta"]) == pytest.approx((alpha[0], beta[0] + 600.0))
+        assert watched["rate_mean"] < alpha[0] / beta[0] / 5
+    else:
+        assert (watched["alpha"], watched["beta"]) == pytest.approx((alpha[0], beta[0]))
+    assert (other["alpha"], other["beta"]) == pytest.approx((alpha[1], beta[1]))
 
 
 # -- forecasts ------------------------------------------------------------------------

@@ -425,6 +425,6 @@ def test_a_current_order_is_read_in_one_statement(
     assert again.json() == first.json()
     assert len(statements) == 1, statements
     # A refused read still goes the long way, and is refused as before.
-    other, other_auth = register(client)
+    _other, other_auth = register(client)
     r = client.get(f"/v1/vehicles/{vid}/assignment", headers=other_auth)
     assert (r.status_code, r.json()["error"]) == (403, "forbidden"), r.text

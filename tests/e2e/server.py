@@ -206,6 +206,7 @@ class Totals:
     customers: Counter[str] = field(default_factory=Counter)
     non_customers: Counter[str] = field(default_factory=Counter)
     hails: Counter[tuple[str, int]] = field(default_factory=Counter)
+    node_window_us: Counter[str] = field(default_factory=Counter)
 
     def add(self, batch: dict[str, Any], horizon_s: float = 300.0) -> None:
         """Add what one accepted batch body contributes."""
@@ -214,6 +215,7 @@ class Totals:
             self.window_us[lc["link"]] += max(1, round(lc["window_s"] * 1e6))
         for no in batch.get("node_observations", []):
             self.non_customers[no["node"]] += no["non_customers"]
+            self.node_window_us[no["node"]] += max(1, round(no["window_s"] * 1e6))
         for pu in batch.get("pickups", []):
             self.customers[pu["node"]] += 1
             self.hails[(pu["node"], math.floor(pu["time"] / horizon_s))] += 1
@@ -223,7 +225,14 @@ class Totals:
         return Totals(*(Counter({k: v for k, v in c.items() if v}) for c in self._counters()))
 
     def _counters(self) -> tuple[Counter[Any], ...]:
-        return (self.pedestrians, self.window_us, self.customers, self.non_customers, self.hails)
+        return (
+            self.pedestrians,
+            self.window_us,
+            self.customers,
+            self.non_customers,
+            self.hails,
+            self.node_window_us,
+        )
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Totals):
@@ -296,13 +305,17 @@ def stored_totals(database_url: str) -> Totals:
             ):
                 out.pedestrians[net.link_ids[i]] = ped
                 out.window_us[net.link_ids[i]] = win
-            for i, cus, non in conn.execute(
-                select(NodeStat.node_index, NodeStat.customers, NodeStat.non_customers).where(
-                    NodeStat.network_id == nid
-                )
+            for i, cus, non, watched in conn.execute(
+                select(
+                    NodeStat.node_index,
+                    NodeStat.customers,
+                    NodeStat.non_customers,
+                    NodeStat.window_us,
+                ).where(NodeStat.network_id == nid)
             ):
                 out.customers[net.node_ids[i]] = cus
                 out.non_customers[net.node_ids[i]] = non
+                out.node_window_us[net.node_ids[i]] = watched
             for i, horizon, served in conn.execute(
                 select(HailCount.node_index, HailCount.horizon, HailCount.served).where(
                     HailCount.network_id == nid

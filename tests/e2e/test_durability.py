@@ -136,7 +136,8 @@ def _expected(bodies: dict[Key, dict[str, Any]], keys: set[Key], url: str) -> To
     out = Totals()
     for key in keys:
         out.add({**bodies[key], "node_observations": []})
-    out.non_customers = log_totals(url)[0].non_customers
+    replayed = log_totals(url)[0]
+    out.non_customers, out.node_window_us = replayed.non_customers, replayed.node_window_us
     return out
 
 

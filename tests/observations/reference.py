@@ -43,14 +43,20 @@ def new_share(start: int, end: int, watermark: int) -> Fraction:
 
 
 def replay(
-    windows: Iterable[Window], marks: dict[str, int] | None = None
+    windows: Iterable[Window],
+    marks: dict[str, int] | None = None,
+    watched: Counter[str] | None = None,
 ) -> tuple[Counter[str], dict[str, int]]:
-    """Non-customers counted per node, and the watermarks, after `windows` in order."""
+    """Non-customers counted per node, and the watermarks, after `windows` in order; the time
+    each node was watched for the first time (the windows' parts after the watermark, us) is
+    added to `watched` if given."""
     marks = {} if marks is None else marks
     counted: Counter[str] = Counter()
     for node, start, end, n in windows:
         mark = marks.get(node, 0)
         counted[node] += round(n * new_share(start, end, mark))
+        if watched is not None:
+            watched[node] += max(0, end - max(start, mark))
         marks[node] = max(mark, end)
     return counted, marks
 
@@ -71,7 +77,7 @@ def log_totals(database_url: str) -> tuple[Totals, dict[str, int]]:
             for text in bodies:
                 body = json.loads(text.encode())
                 totals.add({**body, "node_observations": []})
-                counted, marks = replay(windows_of(body), marks)
+                counted, marks = replay(windows_of(body), marks, totals.node_window_us)
                 totals.non_customers.update(counted)
             return totals, {node: mark for node, mark in marks.items() if mark}
     finally:

@@ -76,7 +76,7 @@ def test_random_batches_rebuild_to_the_stored_posteriors(
         assert r.json()["duplicate"] is False
         # Node windows: against the watermarks of the batches accepted before (the reference).
         expected.add({**body, "node_observations": []})
-        counted, marks = replay(windows_of(body), marks)
+        counted, marks = replay(windows_of(body), marks, expected.node_window_us)
         expected.non_customers.update(counted)
         accepted[(vid, seq)] = body
         if kind > 0.85:

@@ -6,6 +6,7 @@ Windows here have small integer ends so that their union can be measured cell by
 from __future__ import annotations
 
 import random
+from collections import Counter
 from fractions import Fraction
 
 import pytest
@@ -96,10 +97,18 @@ def test_proportional_windows_count_the_length_of_their_union_at_most(
 
 @given(windows=_windows, start=st.dictionaries(st.integers(0, 3), st.integers(0, 80)))
 def test_counting_is_the_reference_replay(windows: list[NodeWindow], start: dict[int, int]) -> None:
-    counted, marks = count_windows(windows, start)
+    watched: list[int] = []
+    counted, marks = count_windows(windows, start, watched=watched)
     named = [(str(n), s, e, k) for n, s, e, k in windows]
-    expected, expected_marks = replay(named, {str(n): m for n, m in start.items()})
+    expected_watched: Counter[str] = Counter()
+    expected, expected_marks = replay(
+        named, {str(n): m for n, m in start.items()}, expected_watched
+    )
     assert {str(n): c for n, c in counted.items() if c} == {n: c for n, c in expected.items() if c}
+    by_node: Counter[str] = Counter()
+    for w, us in zip(windows, watched, strict=True):
+        by_node[str(w[0])] += us
+    assert +by_node == +expected_watched
     assert {str(n): m for n, m in marks.items()} == {
         n: m for n, m in expected_marks.items() if n in {str(w[0]) for w in windows}
     }
