@@ -48,6 +48,12 @@ _PLANNER_NOTES = {
     "pooled_served": "served hails on pooled-prior posteriors",
     "thompson": "served hails on one draw from the pooled-prior posteriors",
 }
+# Every planner beyond the paper's also learns node rates from the time nodes were watched.
+_WATCHED = (
+    "Every planner beyond the paper's plans with node pedestrian rates that also learn from the "
+    "time shuttles watched each node (`HAILFLEET_NODE_WINDOW_RATES`, on by default; "
+    "`app.engine.watched_node_rates`)."
+)
 
 
 @dataclass(frozen=True)
@@ -329,7 +335,8 @@ def _planners(results: Mapping[str, Any], lines: list[str]) -> None:
     lines += [
         "## Planners beyond the paper",
         "",
-        "".join(f"- `{p}`: {_PLANNER_NOTES.get(p, p)}.\n" for p in ours),
+        "".join(f"- `{p}`: {_PLANNER_NOTES.get(p, p)}.\n" for p in ours)
+        + (f"\n{_WATCHED}\n" if results["config"].get("node_window_rates") else ""),
         f"Served fraction, and its paired difference (same runs) against expected value and "
         f"chance-constrained (eta {eta:g}) ± 2 SE; maximum horizon cost; vehicle-minutes of "
         "the fleet under wait orders and under exploration routes in the hour (mean ± std).",

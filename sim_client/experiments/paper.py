@@ -263,6 +263,8 @@ class PaperConfig:
             "samples": self.samples,
             "stds": list(self.stds),
             "waiting_link_counts": self.waiting_link_counts,
+            # Our planners' node rates learn from watched time unless that sensor is on.
+            "node_window_rates": not self.waiting_link_counts,
             "customer_fraction": self.customer_fraction,
             "planners": list(self.planners),
             "prior_rule": "exploring" if self.prior_link_alpha is None else "given",

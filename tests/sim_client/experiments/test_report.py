@@ -157,3 +157,18 @@ def test_the_oracle_differs_when_a_planner_beats_it_beyond_2_se(tmp_path: Path) 
     here, verdict = claims["the oracle serves the most customers (an upper bound)"]
     assert verdict == "**DIFFERS**"
     assert "paired margin vs expected value -0.3 ± 0.02" in here
+
+
+def test_the_planners_section_says_when_node_rates_learned_from_watched_time(
+    tmp_path: Path,
+) -> None:
+    """Said for results made with it (every run since the config records it), not for the
+    results made before, which lack the key."""
+    results = _results(runs=2)
+    assert results["config"]["node_window_rates"] is True
+    said = "learn from the time shuttles watched each node"
+    report = write_report(results, tmp_path / "report.md").read_text()
+    assert "## Planners beyond the paper" in report and said in report
+    older = copy.deepcopy(results)
+    del older["config"]["node_window_rates"]
+    assert said not in write_report(older, tmp_path / "older.md").read_text()
