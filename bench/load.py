@@ -32,14 +32,10 @@ import secrets
 import sys
 import tempfile
 import time
-import uuid
-from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import numpy as np
-from sqlalchemy import create_engine, text
-from sqlalchemy.engine import make_url
 from sqlalchemy.exc import OperationalError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,32 +43,12 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # tests.e2e.server: the shared `hailfleet serve` helper
 
 from sim_client.load import LoadSummary, run_load  # noqa: E402
-from tests.e2e.server import Server  # noqa: E402
+from tests.e2e.server import Server, scratch_postgres  # noqa: E402
 
 DEFAULT_POSTGRES_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 P99_TARGET_MS = {"sqlite": 100.0, "postgres": 200.0}
 JUDGED = ("report", "assignment")
 LABELS = {"sqlite": "SQLite, 1 server", "postgres": "PostgreSQL, 2 replicas"}
-
-
-def _admin_exec(url: str, sql: str) -> None:
-    engine = create_engine(url, isolation_level="AUTOCOMMIT")
-    try:
-        with engine.connect() as conn:
-            conn.execute(text(sql))
-    finally:
-        engine.dispose()
-
-
-@contextmanager
-def fresh_postgres(base_url: str) -> Iterator[str]:
-    """The URL of a new, empty database on `base_url`'s server, dropped on exit."""
-    name = f"hailfleet_load_{uuid.uuid4().hex[:12]}"
-    _admin_exec(base_url, f'CREATE DATABASE "{name}"')
-    try:
-        yield make_url(base_url).set(database=name).render_as_string(hide_password=False)
-    finally:
-        _admin_exec(base_url, f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
 
 
 def measure(config: str, args: argparse.Namespace, tmp: Path) -> LoadSummary:
@@ -82,7 +58,9 @@ def measure(config: str, args: argparse.Namespace, tmp: Path) -> LoadSummary:
         if config == "sqlite":
             urls = [f"sqlite:///{tmp / 'load.db'}"]
         else:
-            db = stack.enter_context(fresh_postgres(args.postgres_url))
+            db = stack.enter_context(
+                contextmanager(scratch_postgres)(args.postgres_url, "hailfleet_load")
+            )
             urls = [db, db]
         servers = []
         for i, url in enumerate(urls):  # one after the other: each waits for /healthz

@@ -9,19 +9,18 @@ and fully isolated.  On SQLite each test migrates a new file.
 from __future__ import annotations
 
 import os
-import uuid
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
 from app import migrate
 from app.main import create_app
 from app.settings import Settings
+from tests.e2e.server import admin_exec, scratch_postgres
 
 ADMIN = "test-admin-token"
 VIEWER = "test-viewer-token"
@@ -34,36 +33,17 @@ def _pg_admin_url() -> str | None:
     return os.environ.get(PG_ENV) or None
 
 
-def _admin_exec(url: str, sql: str) -> None:
-    engine = create_engine(url, isolation_level="AUTOCOMMIT")
-    with engine.connect() as conn:
-        conn.execute(text(sql))
-    engine.dispose()
-
-
-def scratch_postgres(base: str, prefix: str, *, template: str | None = None) -> Iterator[str]:
-    """Yield the URL of a new database on `base`'s server named ``<prefix>_<random>`` (a copy
-    of `template` if given, else empty), dropped afterwards."""
-    name = f"{prefix}_{uuid.uuid4().hex[:12]}"
-    copy = f' TEMPLATE "{template}"' if template else ""
-    _admin_exec(base, f'CREATE DATABASE "{name}"{copy}')
-    try:
-        yield make_url(base).set(database=name).render_as_string(hide_password=False)
-    finally:
-        _admin_exec(base, f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
-
-
 @pytest.fixture(scope="session")
 def _pg_template() -> Iterator[str | None]:
     base = _pg_admin_url()
     if base is None:
         yield None
         return
-    _admin_exec(base, f'DROP DATABASE IF EXISTS "{_TEMPLATE}"')
-    _admin_exec(base, f'CREATE DATABASE "{_TEMPLATE}"')
+    admin_exec(base, f'DROP DATABASE IF EXISTS "{_TEMPLATE}"')
+    admin_exec(base, f'CREATE DATABASE "{_TEMPLATE}"')
     migrate.upgrade(make_url(base).set(database=_TEMPLATE).render_as_string(hide_password=False))
     yield base
-    _admin_exec(base, f'DROP DATABASE IF EXISTS "{_TEMPLATE}" WITH (FORCE)')
+    admin_exec(base, f'DROP DATABASE IF EXISTS "{_TEMPLATE}" WITH (FORCE)')
 
 
 def fresh_database(kind: str, tmp_path: Path, template: str | None) -> Iterator[str]:

@@ -18,14 +18,17 @@ import subprocess
 import sys
 import tempfile
 import time
+import uuid
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
 import httpx
-from sqlalchemy import create_engine, func, select
+from sqlalchemy import create_engine, func, select, text
+from sqlalchemy.engine import make_url
 
 from app.engine import Network
 from app.models import Batch, HailCount, LinkStat, NetworkRecord, NodeStat
@@ -347,3 +350,25 @@ def logged_batches(database_url: str) -> dict[tuple[str, int], tuple[int, dict[s
             return {key: (counts[key], bodies[key]) for key in bodies}
     finally:
         engine.dispose()
+
+
+def admin_exec(url: str, sql: str) -> None:
+    """Run `sql` outside a transaction on `url`'s server (CREATE and DROP DATABASE)."""
+    engine = create_engine(url, isolation_level="AUTOCOMMIT")
+    try:
+        with engine.connect() as conn:
+            conn.execute(text(sql))
+    finally:
+        engine.dispose()
+
+
+def scratch_postgres(base: str, prefix: str, *, template: str | None = None) -> Iterator[str]:
+    """Yield the URL of a new database on `base`'s server named ``<prefix>_<random>`` (a copy
+    of `template` if given, else empty), dropped afterwards."""
+    name = f"{prefix}_{uuid.uuid4().hex[:12]}"
+    copy = f' TEMPLATE "{template}"' if template else ""
+    admin_exec(base, f'CREATE DATABASE "{name}"{copy}')
+    try:
+        yield make_url(base).set(database=name).render_as_string(hide_password=False)
+    finally:
+        admin_exec(base, f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
