@@ -36,6 +36,10 @@ OUR_PLANNERS: tuple[str, ...] = ("served", "pooled_expected_value", "pooled_serv
 """:data:`sim_client.experiments.paper.OUR_PLANNERS`."""
 SCENARIOS: tuple[str, ...] = ("paper-campus", "mit-tech-square")
 """The scenarios the experiments play (``paper._SCENARIOS``)."""
+PROFILES: tuple[str, ...] = ("constant", "diurnal", "step")
+""":data:`sim_client.world.PROFILES`, the demand profiles of ``experiment drift``."""
+DRIFT_HALF_LIFE_S = 3600.0
+""":data:`sim_client.experiments._drift.DEFAULT_HALF_LIFE_S`."""
 _DRIFT_HELP = "static posteriors against forgetting, on demand that changes over the day"
 _DASK_HINT = "pip install 'hailfleet[dask]'"
 _REPOSITORY = Path(__file__).resolve().parents[2]
@@ -200,10 +204,42 @@ def _report_cli(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_drift(exp_sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from sim_client.experiments._drift import add_subcommand as add_drift_subcommand
+def _drift_cli(args: argparse.Namespace) -> int:
+    from sim_client.experiments._drift import _cli as drift_cli
 
-    add_drift_subcommand(exp_sub)
+    return drift_cli(args)
+
+
+def _add_drift(exp_sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``experiment drift``'s parser, from names spelled out here (light: its ``--help`` loads
+    neither the engine nor the world)."""
+    from typing import get_args
+
+    from app.settings import DEFAULT_PLANNER, PlannerName
+
+    drift = exp_sub.add_parser("drift", help=_DRIFT_HELP)
+    drift.add_argument("--runs", type=int, default=20, help="paired runs (default 20)")
+    drift.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    drift.add_argument("--out", required=True, help="output directory")
+    drift.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
+    drift.add_argument("--scenario", choices=SCENARIOS, default="paper-campus")
+    drift.add_argument("--profile", choices=PROFILES, default="diurnal", help="(diurnal)")
+    drift.add_argument(
+        "--duration-h", type=float, default=16.0, help="episode length, hours (16: 07:00-23:00)"
+    )
+    drift.add_argument(
+        "--half-life",
+        type=float,
+        default=DRIFT_HALF_LIFE_S,
+        help=f"the forgetting arm's half-life, seconds ({DRIFT_HALF_LIFE_S:g})",
+    )
+    drift.add_argument(
+        "--planner",
+        choices=[p for p in get_args(PlannerName) if p != "oracle"],
+        default=DEFAULT_PLANNER,
+        help=f"both arms' planner ({DEFAULT_PLANNER})",
+    )
+    drift.set_defaults(func=_drift_cli)
 
 
 def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -37,7 +37,6 @@ __all__ = [
     "DEFAULT_HALF_LIFE_S",
     "DriftConfig",
     "DriftSpec",
-    "add_subcommand",
     "drift_specs",
     "run_drift",
     "run_drift_episode",
@@ -369,35 +368,3 @@ def _cli(args: argparse.Namespace) -> int:
     for path in write_drift(results, args.out):
         print(path, file=sys.stderr)
     return 0
-
-
-def add_subcommand(exp_sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Add ``drift`` to the ``experiment`` subcommands."""
-    from sim_client.scenarios import SCENARIOS
-    from sim_client.world import PROFILES
-
-    drift = exp_sub.add_parser(
-        "drift", help="static posteriors against forgetting, on demand that changes over the day"
-    )
-    drift.add_argument("--runs", type=int, default=20, help="paired runs (default 20)")
-    drift.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    drift.add_argument("--out", required=True, help="output directory")
-    drift.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
-    drift.add_argument("--scenario", choices=sorted(SCENARIOS), default="paper-campus")
-    drift.add_argument("--profile", choices=PROFILES, default="diurnal", help="(diurnal)")
-    drift.add_argument(
-        "--duration-h", type=float, default=16.0, help="episode length, hours (16: 07:00-23:00)"
-    )
-    drift.add_argument(
-        "--half-life",
-        type=float,
-        default=DEFAULT_HALF_LIFE_S,
-        help=f"the forgetting arm's half-life, seconds ({DEFAULT_HALF_LIFE_S:g})",
-    )
-    drift.add_argument(
-        "--planner",
-        choices=[p for p in PLANNERS if p != "oracle"],
-        default=DEFAULT_PLANNER,
-        help=f"both arms' planner ({DEFAULT_PLANNER})",
-    )
-    drift.set_defaults(func=_cli)

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import typing
 from pathlib import Path
 
 import pytest
@@ -83,6 +84,29 @@ def test_the_parsers_names_are_the_experiments() -> None:
     assert _commands.EXPERIMENTS == paper.EXPERIMENTS
     assert _commands.OUR_PLANNERS == paper.OUR_PLANNERS
     assert _commands.SCENARIOS == paper._SCENARIOS
+    from app.engine import PLANNERS
+    from app.settings import PlannerName
+    from sim_client.experiments import _drift
+    from sim_client.world import PROFILES
+
+    assert _commands.PROFILES == PROFILES
+    assert _commands.DRIFT_HALF_LIFE_S == _drift.DEFAULT_HALF_LIFE_S
+    assert set(typing.get_args(PlannerName)) == set(PLANNERS) - {"oracle"}  # the service's
+
+
+def test_drift_help_loads_neither_the_engine_nor_the_world() -> None:
+    from tests.sim_client.test_cli import _heavy_modules_after
+
+    code = (
+        "from sim_client.cli import main\n"
+        "try:\n"
+        "    main(['experiment', 'drift', '--help'])\n"
+        "except SystemExit as exc:\n"
+        "    assert exc.code == 0, exc.code\n"
+    )
+    loaded = _heavy_modules_after(code)
+    heavy = ("numpy", "scipy", "ortools", "matplotlib", "app.engine", "sim_client.world")
+    assert [m for m in loaded if m.split(".")[0] in heavy or m.startswith(heavy)] == []
 
 
 def _experiment_help(build_lazily: bool) -> None:
