@@ -449,9 +449,12 @@ def test_nodes_have_tooltips_and_labels_once_zoomed_in(
     p.dblclick("#map", position={"x": 5, "y": 5})  # back to the whole network
     p.wait_for_selector(label, state="visible")
     assert p.text_content(label) == node
-    # Labels keep their size on screen whatever the zoom.
+    # Labels keep their size on screen whatever the zoom, painted above the shuttles' dots
+    # (which fan out beside their node, where the label starts).
     height = p.locator(label).bounding_box()["height"]
     assert 8 <= height <= 20
+    layers = p.evaluate("() => [...document.querySelector('#map').children].map((e) => e.id)")
+    assert layers.index("labels") > layers.index("vehicles"), layers
     _shot(p, tmp_path / "labels.png")
     assert page.errors == []
 
