@@ -232,6 +232,8 @@ async def vehicle_assignment(
     dispatcher = Dispatcher(runtime)
 
     def quick() -> AssignmentPublic | None:
+        if token is None:  # refused (401) without reading the database, the long way
+            return None
         if "\x00" in vehicle_id:  # no id holds one, and PostgreSQL refuses it in a parameter
             return None
         with runtime.stores.read() as store:

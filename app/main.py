@@ -22,7 +22,7 @@ from app.network.endpoints import router as network_router
 from app.network.service import load_network
 from app.observability import BodyLimitMiddleware, MetricsMiddleware
 from app.observations.endpoints import router as observations_router
-from app.observations.rebuild import resum_forgetting
+from app.observations.rebuild import rebuild, resum_forgetting
 from app.openapi_access import document_validation_errors, open_the_reads
 from app.runtime import Runtime
 from app.scenarios import paper_campus_network_data
@@ -69,6 +69,24 @@ def _load_default_network(runtime: Runtime) -> None:
             log.info("loaded the default paper-campus network")
 
 
+def _sum_node_window_time(runtime: Runtime) -> None:
+    """After migration 0007 on a database with a log: sum the nodes' watched time from it
+    (``rebuild`` with ``fix``: only what differs from the log is written, and only that column
+    and its forgetting sums should), once however many replicas start together."""
+    s = runtime.settings
+    with runtime.stores.write() as store:
+        replay = LogStore(store.session, s.route_links)
+        if replay.node_window_time(for_update=True):
+            return
+        result = rebuild(replay, s.horizon_s, fix=True, half_life_s=s.half_life_s)
+        replay.set_node_window_time()
+        log.info(
+            "summed the nodes' watched time from %d logged batches (%d rows differed)",
+            result.batches,
+            len(result.differences),
+        )
+
+
 def _sync_forgetting(runtime: Runtime) -> None:
     """Sum the forgetting sums again if they were kept for another half-life (or none)."""
     s = runtime.settings
@@ -97,6 +115,7 @@ def create_app(settings: Settings | None = None, *, migrate_on_start: bool = Tru
         if migrate_on_start:
             migrate.upgrade(settings.database_url)
         _load_default_network(runtime)
+        _sum_node_window_time(runtime)
         _sync_forgetting(runtime)
         # Everything built so far lives as long as the process: out of the cyclic collector's
         # reach, a full collection no longer walks it (it took ~100 ms, a latency spike

@@ -16,8 +16,9 @@ from alembic.migration import MigrationContext
 from sqlalchemy import Connection, create_engine, inspect, select, text
 
 from app import migrate
+from app.main import create_app
 from app.models import Base, ServiceState
-from tests.conftest import PG_ENV, scratch_postgres
+from tests.conftest import PG_ENV, ViewerClient, make_settings, register, scratch_postgres
 
 TABLES = set(Base.metadata.tables)
 HEAD = "0007"
@@ -254,3 +255,44 @@ def test_upgrades_at_the_same_time_take_turns(empty_url: str) -> None:
     assert errors == []
     assert _version(empty_url) == HEAD
     assert _schema_differences(empty_url) == []
+
+
+def test_the_seventh_migration_leaves_the_watched_time_to_the_next_start_which_sums_it(
+    empty_url: str,
+) -> None:
+    """A database upgraded with a log has its nodes' watched time summed from the log at the
+    service's next start (before that its rows say 0 s, and its marker says so); an empty one
+    needs nothing."""
+    migrate.upgrade(empty_url)
+    engine = create_engine(empty_url)
+    marker = select(ServiceState.node_window_time)
+    with engine.connect() as conn:
+        assert conn.execute(marker).scalar_one() is True  # nothing to sum
+    settings = make_settings(empty_url, planner="served")
+    with ViewerClient(create_app(settings, migrate_on_start=False)) as client:
+        node = client.get("/v1/network").json()["nodes"][2]["id"]
+        vid, auth = register(client)
+        body = {
+            "seq": 1,
+            "event_time": 600.0,
+            "node_observations": [
+                {"node": node, "non_customers": 4, "window_s": 600.0, "time": 600.0}
+            ],
+        }
+        r = client.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth)
+        assert r.status_code == 200, r.text
+        before = {n["node"]: n for n in client.get("/v1/posteriors/nodes").json()}[node]
+    assert before["observed_s"] == 600.0
+    watched = text("SELECT sum(window_us) FROM node_stats")
+    migrate.downgrade(empty_url, "0006")
+    migrate.upgrade(empty_url)
+    with engine.connect() as conn:
+        assert conn.execute(watched).scalar_one() == 0
+        assert conn.execute(marker).scalar_one() is False
+    with ViewerClient(create_app(settings, migrate_on_start=False)) as client:
+        after = {n["node"]: n for n in client.get("/v1/posteriors/nodes").json()}[node]
+    assert after == before
+    with engine.connect() as conn:
+        assert conn.execute(watched).scalar_one() == 600_000_000
+        assert conn.execute(marker).scalar_one() is True
+    engine.dispose()

@@ -21,6 +21,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    true,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
@@ -175,6 +176,9 @@ class ServiceState(Base):
     assigned_horizon: Mapped[int] = mapped_column(BigInteger, default=-1)
     # The half-life the forgetting sums were accumulated with (None: none are kept).
     half_life_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # False after migration 0007 on a database with a log: node_stats.window_us is still to be
+    # summed from it (app.main sums it at start-up).
+    node_window_time: Mapped[bool] = mapped_column(Boolean, default=True, server_default=true())
 
 
 class PlanRecord(Base):

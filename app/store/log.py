@@ -147,6 +147,19 @@ class LogStore:
         query = select(ServiceState.half_life_s).where(ServiceState.id == 1)
         return self.session.scalars(query.with_for_update() if for_update else query).one()
 
+    def node_window_time(self, *, for_update: bool = False) -> bool:
+        """Whether the nodes' watched time (``node_stats.window_us``) is summed from the whole
+        log (False after migration 0007 on a database that had one); `for_update` locks the
+        row until the transaction ends."""
+        query = select(ServiceState.node_window_time).where(ServiceState.id == 1)
+        return bool(self.session.scalars(query.with_for_update() if for_update else query).one())
+
+    def set_node_window_time(self) -> None:
+        """Record that the nodes' watched time is summed from the whole log."""
+        self.session.execute(
+            update(ServiceState).where(ServiceState.id == 1).values(node_window_time=True)
+        )
+
     def set_half_life(self, half_life_s: float | None) -> None:
         """Record the half-life the forgetting sums are now summed with."""
         self.session.execute(

@@ -165,7 +165,15 @@ class MemoryStore:
     def add_network(self, name: str, net: Network) -> NetworkRow:
         t = self._t
         self._keep_scalars()
-        for table in (t.pedestrians, t.window_us, t.customers, t.non_customers, t.decay, t.hails):
+        for table in (
+            t.pedestrians,
+            t.window_us,
+            t.customers,
+            t.non_customers,
+            t.node_window_us,
+            t.decay,
+            t.hails,
+        ):
             self._keep_all(table)
             table.clear()
         for mapping in (t.observed_until_us, t.link_last_us, t.orders, t.plans):

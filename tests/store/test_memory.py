@@ -18,7 +18,7 @@ from sqlalchemy import select
 from app.dashboard import service as dashboard_service
 from app.dispatching import counters
 from app.dispatching.service import Dispatcher
-from app.engine import Network
+from app.engine import Network, grid_network
 from app.errors import Conflict, Invalid
 from app.main import create_app
 from app.models import ServiceState
@@ -277,3 +277,23 @@ def test_a_failed_write_changes_nothing() -> None:
     with pytest.raises(Invalid, match=r"pickups\[0\]\.node"), ctx.stores.write() as store:
         ingest(store, ctx, "va", BatchCreate.model_validate(bad))
     assert _tables(ctx.stores) == after
+
+
+def test_a_new_network_starts_every_statistic_at_zero() -> None:
+    """The watched time too: a smaller network next must not inherit (or index past) the old
+    one's rows, as the SQL store's new rows start at 0."""
+    net = Network.from_dict(paper_campus_network_data(), route_links=5)
+    ctx = _Memory(Settings(database_url="sqlite://", admin_token="x"), net)
+    with ctx.stores.write() as store:
+        store.add_vehicle("va", "va", "-")
+        window = {"node": net.node_ids[-1], "non_customers": 2, "window_s": 10.0, "time": 10.0}
+        body = {"seq": 1, "event_time": 10.0, "node_observations": [window]}
+        ingest(store, ctx, "va", BatchCreate.model_validate(body))
+        nid, _ = store.current_network()
+        assert store.stats(nid, net).node_window_s[-1] == 10.0
+        small = grid_network(2, 2)
+        store.add_network("small", small)
+        nid, _ = store.current_network()
+        stats = store.stats(nid, small)
+    assert stats.node_window_s.tolist() == [0.0] * small.n_nodes
+    assert stats.non_customers.tolist() == [0.0] * small.n_nodes
