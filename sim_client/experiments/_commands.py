@@ -204,6 +204,14 @@ def _report_cli(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_run_arguments(parser: argparse.ArgumentParser, *, runs: int, runs_help: str) -> None:
+    """The arguments every experiment takes: ``--runs``, ``--seed``, ``--out``, ``--jobs``."""
+    parser.add_argument("--runs", type=int, default=runs, help=runs_help)
+    parser.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
+
+
 def _drift_cli(args: argparse.Namespace) -> int:
     from sim_client.experiments._drift import _cli as drift_cli
 
@@ -218,10 +226,7 @@ def _add_drift(exp_sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     from app.settings import DEFAULT_PLANNER, PlannerName
 
     drift = exp_sub.add_parser("drift", help=_DRIFT_HELP)
-    drift.add_argument("--runs", type=int, default=20, help="paired runs (default 20)")
-    drift.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    drift.add_argument("--out", required=True, help="output directory")
-    drift.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
+    _add_run_arguments(drift, runs=20, runs_help="paired runs (default 20)")
     drift.add_argument("--scenario", choices=SCENARIOS, default="paper-campus")
     drift.add_argument("--profile", choices=PROFILES, default="diurnal", help="(diurnal)")
     drift.add_argument(
@@ -258,10 +263,7 @@ def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         "paper",
         help="estimation, ride hailing and planner comparison; results.json, figures, report",
     )
-    paper.add_argument("--runs", type=int, default=100, help="runs per planner (default 100)")
-    paper.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    paper.add_argument("--out", required=True, help="output directory")
-    paper.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
+    _add_run_arguments(paper, runs=100, runs_help="runs per planner (default 100)")
     paper.add_argument(
         "--backend",
         choices=("loky", "dask"),
@@ -311,10 +313,7 @@ def add_subcommand(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         "sensitivity",
         help="the ride-hailing result with other priors, customer fractions and sensors",
     )
-    sens.add_argument("--runs", type=int, default=40, help="runs per case (default 40)")
-    sens.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    sens.add_argument("--out", required=True, help="output directory")
-    sens.add_argument("--jobs", type=int, default=None, help="parallel episodes (default: cores)")
+    _add_run_arguments(sens, runs=40, runs_help="runs per case (default 40)")
     sens.add_argument("--scenario", choices=SCENARIOS, default="paper-campus")
     add_progress_argument(sens)
     sens.set_defaults(func=_sensitivity_cli)
