@@ -44,6 +44,7 @@ from app.dispatching.schemas import (
     PriorPublic,
 )
 from app.engine import (
+    PAPER_PLANNERS,
     POOLED_PLANNERS,
     Beliefs,
     HailModel,
@@ -80,7 +81,6 @@ from app.store import (
 from app.vocabulary import ORDER_OF_ASSIGNMENT, OrderKind
 
 __all__ = [
-    "PAPER_PLANNERS",
     "Current",
     "Dispatcher",
     "beliefs_of",
@@ -258,19 +258,12 @@ def node_rate_beliefs(
     return watched_node_rates(alpha, beta, *evidence)
 
 
-PAPER_PLANNERS: frozenset[Planner] = frozenset(
-    {"chance_constrained", "expected_value", "sensing", "oracle"}
-)
-"""The paper's planners: they plan on the paper's posteriors (no pooled prior, node rates from
-the links alone)."""
-
-
 def node_evidence(
     settings: Settings, planner: Planner, stats: Stats
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]] | None:
     """The arrivals seen at each node and the time it was watched, as
     :func:`app.engine.forecast` takes them (``node_arrivals``, ``node_window_s``); None for the
-    paper's planners (:data:`PAPER_PLANNERS`) and when ``HAILFLEET_NODE_WINDOW_RATES`` is
+    paper's planners (:data:`app.engine.PAPER_PLANNERS`) and when ``HAILFLEET_NODE_WINDOW_RATES`` is
     off."""
     if planner in PAPER_PLANNERS or not settings.node_window_rates:
         return None

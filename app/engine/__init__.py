@@ -18,6 +18,7 @@ from app.engine._served import (
 )
 from app.engine.assignment import Assignment, VehicleKind, assign_vehicles
 from app.engine.dispatch import (
+    PAPER_PLANNERS,
     PLANNERS,
     POOLED_PLANNERS,
     Forecast,
@@ -51,6 +52,7 @@ from app.engine.posterior import (
 )
 
 __all__ = [
+    "PAPER_PLANNERS",
     "PLANNERS",
     "POOLED_PLANNERS",
     "Assignment",

@@ -27,6 +27,7 @@ from app.engine.planning import allocate, chance_cost_matrix, expected_value_cos
 from app.engine.posterior import Beliefs, Prior, watched_node_rates
 
 __all__ = [
+    "PAPER_PLANNERS",
     "PLANNERS",
     "POOLED_PLANNERS",
     "Forecast",
@@ -52,6 +53,10 @@ Planner = Literal[
     "thompson",
 ]
 PLANNERS: tuple[Planner, ...] = get_args(Planner)
+PAPER_PLANNERS: frozenset[Planner] = frozenset(
+    {"chance_constrained", "expected_value", "sensing", "oracle"}
+)
+"""The paper's planners, on the paper's posteriors; the others are beyond the paper."""
 POOLED_PLANNERS: frozenset[Planner] = frozenset(
     {"pooled_expected_value", "pooled_served", "thompson"}
 )

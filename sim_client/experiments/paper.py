@@ -31,7 +31,7 @@ from typing import Any, Final, TypeVar
 
 import numpy as np
 
-from app.engine import PLANNERS, Prior
+from app.engine import PAPER_PLANNERS, PLANNERS, Prior
 from app.engine._validation import integer
 from sim_client.experiments._planner_comparison import DEFAULT_STDS, planner_comparison
 from sim_client.options import DispatchOptions, show_progress
@@ -60,9 +60,7 @@ ESTIMATION_STRATEGIES: Final[tuple[str, ...]] = (
     "stationary_counter",
 )
 _BASELINES: Final[tuple[str, ...]] = ("sensing", "expected_value", "oracle")
-OUR_PLANNERS: Final[tuple[str, ...]] = tuple(
-    p for p in PLANNERS if p not in (*_BASELINES, "chance_constrained")
-)
+OUR_PLANNERS: Final[tuple[str, ...]] = tuple(p for p in PLANNERS if p not in PAPER_PLANNERS)
 """The engine's planners beyond the paper's, run by default in the ride-hailing experiment."""
 _SCENARIOS: Final[tuple[str, ...]] = ("paper-campus", "mit-tech-square")
 # Optional per-episode diagnostics, summarised when every episode reports them.
