@@ -3,21 +3,37 @@
 from __future__ import annotations
 
 import sqlite3
+import time
 from typing import Any
 
 from sqlalchemy import Engine, QueuePool, create_engine, event, make_url
-from sqlalchemy.exc import DBAPIError
+from sqlalchemy.exc import DBAPIError, DisconnectionError
 from sqlalchemy.orm import Session, sessionmaker
 
-__all__ = ["POOL_TIMEOUT_S", "create_db_engine", "create_session_factory", "writer_slots"]
+__all__ = [
+    "IDLE_PING_S",
+    "POOL_TIMEOUT_S",
+    "create_db_engine",
+    "create_session_factory",
+    "writer_slots",
+]
 
 POOL_TIMEOUT_S = 10.0
 """How long a checkout waits for a pooled connection before giving up (answered with a 503)."""
 _PG_POOL_SIZE = 10
+IDLE_PING_S = 1.0
+"""A PostgreSQL connection that sat in the pool longer than this is pinged before it is used."""
 
 
-def create_db_engine(url: str, *, writer: bool = True) -> Engine:
+def create_db_engine(url: str, *, writer: bool = True, idle_ping_s: float = IDLE_PING_S) -> Engine:
     """An engine for `url`; SQLite gets WAL mode and a busy timeout.
+
+    On PostgreSQL an engine that is not a `writer` reads in autocommit mode, on read-only
+    connections: every statement is its own transaction (a connection can still be given
+    another isolation level, as ``db rebuild --check`` gives its REPEATABLE READ).
+
+    A PostgreSQL connection is checked (a ping, replaced if the server is gone) when it is
+    taken from the pool after more than `idle_ping_s` there (:func:`_ping_when_idle`).
 
     On SQLite a `writer` engine starts every transaction with ``BEGIN IMMEDIATE``, so that
     concurrent writers queue on the database lock (up to the busy timeout) instead of failing
@@ -25,13 +41,18 @@ def create_db_engine(url: str, *, writer: bool = True) -> Engine:
     with ``writer=False``: in WAL mode its transactions neither wait for nor block writers.
     """
     if not url.startswith("sqlite"):
-        return create_engine(
-            url,
-            pool_pre_ping=True,
-            pool_size=_PG_POOL_SIZE,
-            max_overflow=20,
-            pool_timeout=POOL_TIMEOUT_S,
+        # A reader runs each statement in a transaction of its own: under READ COMMITTED a
+        # transaction's statements each see a snapshot of their own anyway, and a read is
+        # then one round trip instead of three (BEGIN, the statement, ROLLBACK).  Its
+        # connections are read-only, so that nothing written by mistake on one persists.
+        options: dict[str, Any] = {} if writer else {"isolation_level": "AUTOCOMMIT"}
+        engine = create_engine(
+            url, pool_size=_PG_POOL_SIZE, max_overflow=20, pool_timeout=POOL_TIMEOUT_S, **options
         )
+        if not writer:
+            event.listen(engine, "connect", _read_only)
+        _ping_when_idle(engine, idle_ping_s)
+        return engine
     # A writer engine has one connection: at most one of its transactions can hold the
     # database lock anyway (BEGIN IMMEDIATE), and waiting threads then queue on the pool, woken
     # the moment it is returned, instead of polling the lock in SQLite's busy handler (which
@@ -75,6 +96,43 @@ def create_db_engine(url: str, *, writer: bool = True) -> Engine:
             raise DBAPIError.instance(begin, (), error, sqlite3.Error) from error
 
     return engine
+
+
+def _read_only(dbapi_connection: Any, _record: Any) -> None:
+    """Make a new PostgreSQL connection's transactions read-only (writes fail)."""
+    with dbapi_connection.cursor() as cursor:
+        cursor.execute("SET default_transaction_read_only = on")
+    dbapi_connection.commit()
+
+
+def _ping_when_idle(engine: Engine, idle_s: float) -> None:
+    """Ping a pooled connection at checkout if it was idle more than `idle_s` seconds.
+
+    ``pool_pre_ping`` pings at every checkout: a round trip per transaction, a 14th of a
+    report's on PostgreSQL.  A connection in steady use needs none: if the server went away
+    under it, its next statement fails, :func:`app.store._driver.run_sql` then invalidates
+    every connection of the pool made before (as SQLAlchemy does), and those are replaced at
+    their next checkout.  One idle longer (the server may have restarted meanwhile) is
+    pinged, and replaced if the ping finds it gone: the pool retries the checkout on a new
+    connection when this hook raises :class:`~sqlalchemy.exc.DisconnectionError`.
+    """
+    dialect = engine.dialect
+
+    @event.listens_for(engine, "checkin")
+    def _checked_in(_dbapi_connection: Any, record: Any) -> None:
+        record.info["hailfleet_idle_since"] = time.monotonic()
+
+    @event.listens_for(engine, "checkout")
+    def _checked_out(dbapi_connection: Any, record: Any, _proxy: Any) -> None:
+        since = record.info.pop("hailfleet_idle_since", None)
+        if since is None or time.monotonic() - since <= idle_s:
+            return
+        try:
+            dialect.do_ping(dbapi_connection)
+        except dialect.loaded_dbapi.Error as error:
+            if dialect.is_disconnect(error, dbapi_connection, None):
+                raise DisconnectionError(str(error)) from error
+            raise
 
 
 def writer_slots(engine: Engine) -> int:

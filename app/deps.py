@@ -35,7 +35,7 @@ from app.auth import Access
 from app.dispatching.schemas import AssignmentPublic
 from app.dispatching.service import Current, Dispatcher
 from app.runtime import Runtime
-from app.store import AssignmentView, Store
+from app.store import AssignmentView, IngestView, Store
 
 __all__ = [
     "AdminDep",
@@ -202,14 +202,15 @@ PlanDep = Annotated[Current, Depends(current_plan)]
 
 
 class _Viewed:
-    """A :class:`app.auth.TokenLookup` that answers the vehicle's digest from a view."""
+    """A :class:`app.auth.TokenLookup` that answers the vehicle's digest from a view of it
+    already read (an :class:`AssignmentView` or an :class:`IngestView`)."""
 
-    def __init__(self, view: AssignmentView, vehicle_id: str, store: Store) -> None:
-        self._view, self._vehicle_id, self._store = view, vehicle_id, store
+    def __init__(self, view: AssignmentView | IngestView, vehicle_id: str, store: Store) -> None:
+        self._digest, self._vehicle_id, self._store = view.token_hash, vehicle_id, store
 
     def token_hash(self, vehicle_id: str) -> str | None:
         if vehicle_id == self._vehicle_id:
-            return self._view.token_hash
+            return self._digest
         return self._store.token_hash(vehicle_id)
 
     def token_owner(self, token_hash: str) -> str | None:
@@ -260,13 +261,14 @@ async def as_vehicle(
     runtime: Runtime,
     vehicle_id: str,
     credentials: HTTPAuthorizationCredentials | None,
-    work: Callable[[Store, str], T],
+    work: Callable[[Store, str, IngestView], T],
 ) -> T:
-    """Run ``work(store, vehicle_id)`` in a write transaction, as the path's vehicle.
+    """Run ``work(store, vehicle_id, view)`` in a write transaction, as the path's vehicle.
 
     The job goes through the runtime's :class:`app.group_commit.GroupCommit`: on a worker
     thread, in a transaction it may share with other vehicles' writes (in a savepoint of its
-    own), the token is checked and `work` runs; the result is returned once the transaction
+    own), the token is checked on the vehicle's :meth:`app.store.Store.ingest_view` (one
+    read, handed to `work`) and `work` runs; the result is returned once the transaction
     has committed.  An error undoes all of this job and nothing of the others.  The turn at
     the write gate is taken for it (:class:`app.errors.Unavailable` when none comes in time):
     the caller must not hold one already (nor a :data:`StoreDep`).
@@ -291,9 +293,11 @@ async def as_vehicle(
     token = _token(credentials)
 
     def job(store: Store) -> T:
-        error = runtime.refusal(token, "vehicle", vehicle_id, lookup=store)
+        view = store.ingest_view(vehicle_id)
+        seen = _Viewed(view, vehicle_id, store)
+        error = runtime.refusal(token, "vehicle", vehicle_id, lookup=seen)
         if error is not None:
             raise error
-        return work(store, vehicle_id)
+        return work(store, vehicle_id, view)
 
     return await runtime.group_commit.run(job)

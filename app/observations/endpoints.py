@@ -18,7 +18,7 @@ from app.errors import (
 from app.observations import service
 from app.observations.schemas import BATCH_EXAMPLES, BatchAck, BatchCreate
 from app.routing import DirectRoute
-from app.store import Store
+from app.store import IngestView, Store
 
 router = APIRouter(prefix="/v1/vehicles", tags=["observations"], route_class=DirectRoute)
 
@@ -63,8 +63,8 @@ async def post_observations(
     except UnicodeDecodeError:
         text = None
 
-    def work(store: Store, vid: str) -> BatchAck:
-        return service.ingest(store, runtime, vid, body, text=text)
+    def work(store: Store, vid: str, view: IngestView) -> BatchAck:
+        return service.ingest(store, runtime, vid, body, text=text, view=view)
 
     ack = await as_vehicle(runtime, vehicle_id, credentials, work)
     if not ack.duplicate:  # counted once committed (a group's commit can still fail)

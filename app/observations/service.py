@@ -13,7 +13,7 @@ from app.observations.delta import count_node_windows, resolve
 from app.observations.forgetting import forgetting_of
 from app.observations.schemas import BatchAck, BatchCreate, read_logged
 from app.settings import Settings
-from app.store import Context, OrderRow, Store, VehicleRow
+from app.store import Context, IngestView, OrderRow, Store, VehicleRow
 from app.store.delta import Delta
 
 __all__ = ["canonical_text", "fleet_changed", "ingest"]
@@ -26,7 +26,13 @@ def canonical_text(batch: BatchCreate) -> str:
 
 
 def ingest(
-    store: Store, ctx: Context, vehicle_id: str, batch: BatchCreate, *, text: str | None = None
+    store: Store,
+    ctx: Context,
+    vehicle_id: str,
+    batch: BatchCreate,
+    *,
+    text: str | None = None,
+    view: IngestView | None = None,
 ) -> BatchAck:
     """Accept `batch` from the vehicle, or acknowledge it again if it is a retry.
 
@@ -52,6 +58,9 @@ def ingest(
         The JSON text `batch` was validated from, logged as it came (read back with
         :func:`app.observations.schemas.read_logged`); by default its canonical text.  A retry
         is recognised by the digest of the text, or failing that by equal canonical texts.
+    view
+        :meth:`app.store.Store.ingest_view` of the vehicle, read in this transaction (by the
+        caller that checked the token with it); read here if not given.
     """
     settings = ctx.settings
     if text is None:
@@ -63,7 +72,10 @@ def ingest(
         + len(batch.pickups)
         + len(batch.dropoffs)
     )
-    network_id, net = store.current_network()
+    if view is None:
+        view = store.ingest_view(vehicle_id)
+    network_id = view.network_id
+    net = store.network(network_id)
     if batch.node_observations:
         # Before the batch is logged: batches with node windows are then logged in the order
         # they are applied, which is the order the log replay counts them in.
@@ -87,7 +99,9 @@ def ingest(
             f"a batch holds at most {settings.max_batch_items} observations, got {n_items}",
             field="link_counts",
         )
-    clock = max(store.state().clock, settings.clock_start_s)
+    # Read before the batch was logged: a clock moved since by another vehicle's commit is
+    # not seen, and the check is as strict as it was for a batch a moment earlier.
+    clock = max(view.clock, settings.clock_start_s)
     if batch.event_time > clock + settings.future_tolerance_s:
         raise Invalid(_too_far_ahead(batch.event_time, clock, settings), field="event_time")
     forgetting = forgetting_of(settings.half_life_s)
@@ -192,8 +206,9 @@ def _apply_state(
     if delta.state is None:
         return False
     time, _order, node, new_state, x, y = delta.state
-    old = store.vehicle(vehicle_id, for_update=True)
-    assert old is not None, "the vehicle was authenticated"
+    found = store.vehicle_and_order(vehicle_id)
+    assert found is not None, "the vehicle was authenticated"
+    old, order = found
     if old.state_time is not None and old.state_time > time:
         return False
     new = VehicleRow(
@@ -202,4 +217,4 @@ def _apply_state(
     store.move_vehicle(
         vehicle_id, state=new_state, node_index=node, time=time, x=x, y=y, last_link=new.last_link
     )
-    return fleet_changed(old, new, store.order(vehicle_id), link_destination)
+    return fleet_changed(old, new, order, link_destination)

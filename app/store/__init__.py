@@ -28,6 +28,7 @@ __all__ = [
     "Context",
     "FleetRow",
     "HailRow",
+    "IngestView",
     "NetworkCache",
     "NetworkRow",
     "OrderRow",
@@ -136,6 +137,17 @@ class AssignmentView:
 
 
 @dataclass(frozen=True, slots=True)
+class IngestView:
+    """What a vehicle's batch needs before it is logged, read in one statement
+    (:meth:`Store.ingest_view`): the event-time clock, the current network's id and the
+    vehicle's token digest (None: no such vehicle)."""
+
+    clock: float
+    network_id: int
+    token_hash: str | None
+
+
+@dataclass(frozen=True, slots=True)
 class Stats:
     """Sufficient statistics of every link and node of a network (windows in seconds).
 
@@ -177,6 +189,11 @@ class Store(Protocol):
         the plan of the assignments' horizon and the placed count, in one snapshot: one
         statement on a database, so that the hot read of a vehicle's order is one round
         trip."""
+        ...
+
+    def ingest_view(self, vehicle_id: str) -> IngestView:
+        """The clock, the current network's id and the vehicle's token digest, in one read
+        (what :meth:`state`, :meth:`current_network` and :meth:`token_hash` answer)."""
         ...
 
     def network_row(self) -> NetworkRow:
@@ -287,6 +304,11 @@ class Store(Protocol):
 
     def bump_fleet(self) -> None: ...
     def vehicle(self, vehicle_id: str, *, for_update: bool = False) -> VehicleRow | None: ...
+    def vehicle_and_order(self, vehicle_id: str) -> tuple[VehicleRow, OrderRow | None] | None:
+        """The vehicle, locked for update, and its order (what ``vehicle(vehicle_id,
+        for_update=True)`` and :meth:`order` answer), in one read; None: no such vehicle."""
+        ...
+
     def move_vehicle(
         self,
         vehicle_id: str,

@@ -131,7 +131,8 @@ def run_sql(conn: Connection, sql: str, args: Any, *, many: bool) -> Rows:
     """`sql` on the DB-API cursor of `conn`'s connection, in `conn`'s transaction (begun as
     SQLAlchemy would, so its ``begin`` hooks run).  SQLAlchemy's execution context is
     skipped (a fixed cost per statement); DB-API errors are raised as SQLAlchemy's, and a
-    disconnect invalidates the connection, as :meth:`Connection.execute` does."""
+    disconnect invalidates the connection and the pool's older ones, as
+    :meth:`Connection.execute` does."""
     if not conn.in_transaction():
         conn.begin()
     dbapi_conn = conn.connection.dbapi_connection
@@ -148,6 +149,9 @@ def run_sql(conn: Connection, sql: str, args: Any, *, many: bool) -> Rows:
     except dialect.loaded_dbapi.Error as error:
         invalidated = dialect.is_disconnect(error, dbapi_conn, cursor)
         if invalidated:
+            # As SQLAlchemy's own execution does: the server is likely gone for every
+            # connection made before this one, so the pool replaces them all at checkout.
+            conn.engine.pool._invalidate(conn.connection, error)
             conn.invalidate(error)
         raise DBAPIError.instance(
             sql,

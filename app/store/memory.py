@@ -21,6 +21,7 @@ from app.store import (
     AssignmentView,
     FleetRow,
     HailRow,
+    IngestView,
     NetworkRow,
     OrderRow,
     PlanRow,
@@ -153,6 +154,10 @@ class MemoryStore:
             plan_vehicles=None if plan is None else plan.n_vehicles,
             placed=self.placed_count(),
         )
+
+    def ingest_view(self, vehicle_id: str) -> IngestView:
+        t = self._t
+        return IngestView(t.clock, t.network_id, t.token_hashes.get(vehicle_id))
 
     def network_row(self) -> NetworkRow:
         t = self._t
@@ -342,6 +347,10 @@ class MemoryStore:
 
     def vehicle(self, vehicle_id: str, *, for_update: bool = False) -> VehicleRow | None:
         return self._t.vehicles.get(vehicle_id)
+
+    def vehicle_and_order(self, vehicle_id: str) -> tuple[VehicleRow, OrderRow | None] | None:
+        vehicle = self._t.vehicles.get(vehicle_id)
+        return None if vehicle is None else (vehicle, self._t.orders.get(vehicle_id))
 
     def move_vehicle(
         self,

@@ -57,6 +57,7 @@ from app.store import (
     AssignmentView,
     FleetRow,
     HailRow,
+    IngestView,
     NetworkCache,
     NetworkRow,
     OrderRow,
@@ -414,6 +415,23 @@ _P_VIEW = Precompiled(
 )
 
 
+# A batch's first read: the clock, the network and the token check in one round trip.
+_P_INGEST_VIEW = Precompiled(
+    select(
+        ServiceState.clock,
+        _NET_ID,
+        select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id")).scalar_subquery(),
+    ).where(ServiceState.id == 1)
+)
+# A position report's vehicle row (locked as _P_VEHICLE_FOR_UPDATE locks it) and its order.
+_P_VEHICLE_AND_ORDER = Precompiled(
+    select(*_VEHICLE.selected_columns, *_ORDER_COLUMNS)
+    .select_from(Vehicle.__table__.outerjoin(Assignment, Assignment.vehicle_id == Vehicle.id))
+    .where(Vehicle.id == bindparam("b_id"))
+    .with_for_update(key_share=True, of=Vehicle)
+)
+
+
 def _order(row: Any) -> OrderRow:
     return OrderRow(row[0], row[1], row[2], row[3], tuple(json.loads(row[4])), row[5])
 
@@ -536,6 +554,15 @@ class SqlStore:
             placed=int(row[10]),
         )
 
+    def ingest_view(self, vehicle_id: str) -> IngestView:
+        if "\x00" in vehicle_id:  # PostgreSQL refuses it in a parameter: no such vehicle
+            return IngestView(self.state().clock, self.current_network()[0], None)
+        row = _P_INGEST_VIEW.execute(self._conn, {"b_id": vehicle_id}).one()
+        if row[1] is None:
+            self.current_network()  # raises as it does without a current network
+        token = None if row[2] is None else str(row[2])
+        return IngestView(float(row[0]), int(row[1]), token)
+
     def network_row(self) -> NetworkRow:
         return self._current()[0]
 
@@ -645,7 +672,8 @@ class SqlStore:
                 columns["b_4"] = [fourth.get(i, 0) for i in rows]
             if postgres:
                 lock, add = bulk
-                lock.execute(conn, {"b_net": network_id, "b_i": rows})
+                if len(rows) > 1:  # one row's update locks it in every order there is
+                    lock.execute(conn, {"b_net": network_id, "b_i": rows})
                 add.execute(conn, {"b_net": network_id, **columns})
             else:
                 updates.executemany_columns(conn, columns, b_net=network_id)
@@ -766,6 +794,12 @@ class SqlStore:
         statement = _P_VEHICLE_FOR_UPDATE if for_update else _P_VEHICLE
         row = statement.execute(self._conn, {"b_id": vehicle_id}).first()
         return None if row is None else VehicleRow(*row)
+
+    def vehicle_and_order(self, vehicle_id: str) -> tuple[VehicleRow, OrderRow | None] | None:
+        row = _P_VEHICLE_AND_ORDER.execute(self._conn, {"b_id": vehicle_id}).first()
+        if row is None:
+            return None
+        return VehicleRow(*row[:5]), None if row[5] is None else _order(row[5:])
 
     def move_vehicle(
         self,

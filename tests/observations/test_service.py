@@ -3,17 +3,21 @@ pedestrians at a node count once however many shuttles report them."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from typing import Any
 
 import anyio
+import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import event
 
 from app.db import create_db_engine, writer_slots
 from app.group_commit import GroupCommit
 from app.main import create_app
 from app.observations.schemas import BatchAck, BatchCreate
 from app.observations.service import ingest
+from app.store import _driver
 from app.store.sql import SqlStore, SqlStores
 from app.write_gate import WriteGate
 from tests.conftest import ADMIN, VIEW, ViewerClient, make_settings, register
@@ -65,6 +69,59 @@ def test_a_batch_updates_the_posteriors_by_the_papers_formulas(client: TestClien
     assert (post["alpha"], post["beta"]) == (4.0, 72.5)
     node = _node_post(client, nodes[0])
     assert (node["a"], node["b"]) == (1.0, 3.0)
+
+
+def _statement(sql: str) -> str:
+    """A statement's verb and the tables it names, sorted: ``SELECT networks service_state``."""
+    verb = sql.split(None, 1)[0].upper()
+    tables = re.findall(
+        r"\b(?:FROM|JOIN|INTO|UPDATE)\s+(?!OF\b)([a-z_]+)", sql, flags=re.IGNORECASE
+    )
+    return " ".join([verb, *sorted({t for t in tables if t != "unnest"})])
+
+
+def test_a_position_report_is_six_statements(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The hot write, a link count and a status: the token check, the clock and the network
+    in one read; the vehicle row and its order in another; no lock of a single statistics
+    row ahead of its update; on PostgreSQL no ping of a connection in steady use."""
+    nodes, links = _ids(client)
+    vid, auth = register(client)
+    body = _batch(1, links[0], nodes[0])
+    del body["node_observations"]
+    first = client.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth)
+    assert first.status_code == 200, first.text
+    statements: list[str] = []
+    run_sql = _driver.run_sql
+
+    def counted(conn: Any, sql: str, args: Any, *, many: bool) -> Any:
+        statements.append(_statement(sql))
+        return run_sql(conn, sql, args, many=many)
+
+    def executed(*args: Any) -> None:
+        statements.append(_statement(args[2]))
+
+    monkeypatch.setattr(_driver, "run_sql", counted)
+    stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
+    pings: list[int] = []
+    ping = stores.engine.dialect.do_ping
+    monkeypatch.setattr(stores.engine.dialect, "do_ping", lambda c: pings.append(1) or ping(c))
+    event.listen(stores.engine, "before_cursor_execute", executed)
+    try:
+        r = client.post(f"/v1/vehicles/{vid}/observations", json={**body, "seq": 2}, headers=auth)
+    finally:
+        event.remove(stores.engine, "before_cursor_execute", executed)
+    assert r.status_code == 200, r.text
+    assert statements == [
+        "SELECT networks service_state vehicles",
+        "INSERT batches",
+        "UPDATE link_stats",
+        "SELECT assignments vehicles",
+        "UPDATE vehicles",
+        "UPDATE service_state vehicles",
+    ]
+    assert pings == []
 
 
 def test_a_retry_is_acknowledged_and_counted_once(client: TestClient) -> None:

@@ -113,9 +113,16 @@ def _every_other_read(store: Any, settings: Settings, vehicle_id: str) -> list[A
         (row.name, row.nodes, row.links, store.has_network()),
         (store.token_hash(vehicle_id), store.token_hash("nobody"), store.token_hash("v\x00")),
         (store.token_owner(f"digest-{vehicle_id}"), store.token_owner("digest-nobody")),
+        [_ingest_view(store, v, network_id) for v in (vehicle_id, "nobody", "v\x00")],
         # The revisions differ by the start-up network load, which only the service has.
         (store.state().clock, store.state().started),
     ]
+
+
+def _ingest_view(store: Any, vehicle_id: str, network_id: int) -> tuple[Any, ...]:
+    """A vehicle's ingest view, its network as whether it is the current one."""
+    view = store.ingest_view(vehicle_id)
+    return (view.clock, view.network_id == network_id, view.token_hash)
 
 
 def _view(view: AssignmentView) -> tuple[Any, ...]:
@@ -154,6 +161,10 @@ def _run(ctx: Any, script: list[tuple[str, dict[str, Any]]]) -> list[Any]:
             assert dispatcher.assignment_if_current(store, store.assignment_view(v), v) == slow
             seen.append(slow.model_dump())
         if body["seq"] % 5 == 0:
+            with ctx.stores.write() as store:  # it locks the row: in a write transaction
+                found = [store.vehicle_and_order(u) for u in (v, "nobody")]
+                assert found[0] == (store.vehicle(v), store.order(v))
+                seen.append(found)
             with ctx.stores.read() as store:
                 seen.append([a.model_dump() for a in dispatcher.assignments(store, current)])
                 plan = dispatcher.plan(store, dispatcher.refresh(assign=False))
