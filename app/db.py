@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 __all__ = [
     "IDLE_PING_S",
+    "PG_POOL_SIZE",
     "POOL_TIMEOUT_S",
     "create_db_engine",
     "create_session_factory",
@@ -20,20 +21,30 @@ __all__ = [
 
 POOL_TIMEOUT_S = 10.0
 """How long a checkout waits for a pooled connection before giving up (answered with a 503)."""
-_PG_POOL_SIZE = 10
+PG_POOL_SIZE = 10
+"""A PostgreSQL pool's steady size unless told (readers; the service's writer has
+``HAILFLEET_DB_WRITE_SLOTS``)."""
 IDLE_PING_S = 1.0
 """A PostgreSQL connection that sat in the pool longer than this is pinged before it is used."""
 
 
-def create_db_engine(url: str, *, writer: bool = True, idle_ping_s: float = IDLE_PING_S) -> Engine:
+def create_db_engine(
+    url: str,
+    *,
+    writer: bool = True,
+    idle_ping_s: float = IDLE_PING_S,
+    pool_size: int = PG_POOL_SIZE,
+) -> Engine:
     """An engine for `url`; SQLite gets WAL mode and a busy timeout.
 
     On PostgreSQL an engine that is not a `writer` reads in autocommit mode, on read-only
     connections: every statement is its own transaction (a connection can still be given
     another isolation level, as ``db rebuild --check`` gives its REPEATABLE READ).
 
-    A PostgreSQL connection is checked (a ping, replaced if the server is gone) when it is
-    taken from the pool after more than `idle_ping_s` there (:func:`_ping_when_idle`).
+    `pool_size` is a PostgreSQL pool's steady size (20 more may be opened for a while; a
+    writer's steady size is what :func:`writer_slots` admits).  A PostgreSQL connection is
+    checked (a ping, replaced if the server is gone) when it is taken from the pool after
+    more than `idle_ping_s` there (:func:`_ping_when_idle`).
 
     On SQLite a `writer` engine starts every transaction with ``BEGIN IMMEDIATE``, so that
     concurrent writers queue on the database lock (up to the busy timeout) instead of failing
@@ -47,7 +58,7 @@ def create_db_engine(url: str, *, writer: bool = True, idle_ping_s: float = IDLE
         # connections are read-only, so that nothing written by mistake on one persists.
         options: dict[str, Any] = {} if writer else {"isolation_level": "AUTOCOMMIT"}
         engine = create_engine(
-            url, pool_size=_PG_POOL_SIZE, max_overflow=20, pool_timeout=POOL_TIMEOUT_S, **options
+            url, pool_size=pool_size, max_overflow=20, pool_timeout=POOL_TIMEOUT_S, **options
         )
         if not writer:
             event.listen(engine, "connect", _read_only)

@@ -78,5 +78,10 @@ class Runtime:
     def create(cls, settings: Settings) -> Runtime:
         """The runtime of `settings`: engines on its database, nothing connected yet."""
         return cls(
-            settings, SqlStores.connect(settings.database_url, route_links=settings.route_links)
+            settings,
+            SqlStores.connect(
+                settings.database_url,
+                route_links=settings.route_links,
+                write_slots=settings.db_write_slots,
+            ),
         )

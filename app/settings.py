@@ -85,6 +85,14 @@ class Settings(BaseSettings):
         description="most observation batches and registrations committed in one transaction on"
         " SQLite (1: off)",
     )
+    db_write_slots: int = Field(
+        4,
+        ge=1,
+        le=100,
+        description="PostgreSQL: write transactions one replica runs at once (its writer pool's "
+        "size, the write gate's slots; SQLite has one writer); more only queue on the rows every "
+        "write updates, and on a small machine cost CPU",
+    )
     future_tolerance_s: float = Field(3600.0, gt=0.0)
     clock_start_s: float = Field(
         0.0,

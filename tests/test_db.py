@@ -11,7 +11,9 @@ import pytest
 from sqlalchemy import Connection, Engine, text
 from sqlalchemy.exc import DBAPIError
 
-from app.db import create_db_engine
+from app.db import PG_POOL_SIZE, create_db_engine
+from app.runtime import Runtime
+from app.settings import Settings
 from app.store._driver import run_sql
 from app.store.sql import SqlStores
 from tests.conftest import fresh_database
@@ -95,7 +97,7 @@ def test_a_postgres_connection_that_idled_is_pinged_and_replaced_if_gone(pg_url:
 
 
 def test_a_disconnect_in_use_replaces_every_older_connection(pg_url: str) -> None:
-    """A statement that finds the server gone fails (503 to its caller) and marks every pooled
+    """A statement that finds the server gone fails (its request with it) and marks every pooled
     connection made before it: they are replaced at their next checkout, without a ping and
     without failing a request each."""
     engine = create_db_engine(pg_url, idle_ping_s=3600.0)
@@ -136,3 +138,18 @@ def test_a_postgres_read_is_one_round_trip_and_cannot_write(pg_url: str) -> None
             assert store.state().revision == before + 1
     finally:
         stores.dispose()
+
+
+def test_a_replica_runs_as_many_postgres_writes_at_once_as_its_write_slots(pg_url: str) -> None:
+    """``HAILFLEET_DB_WRITE_SLOTS`` sizes the writer pool and so the write gate; the reader's
+    pool keeps its own size."""
+    for slots in (1, 4, 7):
+        runtime = Runtime.create(
+            Settings(database_url=pg_url, admin_token="a" * 16, db_write_slots=slots)
+        )
+        try:
+            assert runtime.stores.writer_slots == slots
+            assert runtime.write_gate.slots == slots
+            assert runtime.stores.reader.pool.size() == PG_POOL_SIZE  # type: ignore[attr-defined]
+        finally:
+            runtime.stores.dispose()

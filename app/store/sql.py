@@ -39,7 +39,7 @@ from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session
 
-from app.db import create_db_engine, create_session_factory, writer_slots
+from app.db import PG_POOL_SIZE, create_db_engine, create_session_factory, writer_slots
 from app.engine import Network
 from app.models import (
     Assignment,
@@ -985,11 +985,13 @@ class SqlStores:
         self._local_plan_lock = threading.Lock()
 
     @classmethod
-    def connect(cls, url: str, *, route_links: int) -> SqlStores:
-        """The database at `url` (:func:`app.db.create_db_engine`: a writer engine and a
-        reader engine)."""
+    def connect(cls, url: str, *, route_links: int, write_slots: int = PG_POOL_SIZE) -> SqlStores:
+        """The database at `url` (:func:`app.db.create_db_engine`: a writer engine of
+        `write_slots` connections on PostgreSQL, and a reader engine)."""
         return cls(
-            create_db_engine(url), create_db_engine(url, writer=False), route_links=route_links
+            create_db_engine(url, pool_size=write_slots),
+            create_db_engine(url, writer=False),
+            route_links=route_links,
         )
 
     @property
