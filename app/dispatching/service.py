@@ -529,8 +529,9 @@ class Dispatcher:
                 compute_ms=elapsed,
                 n_vehicles=n_placed,
             )
-            store.state(for_update=True)  # the assigner's lock, as refresh() takes it
-            self._assign(store, net, stats, beliefs, plan.vehicles, horizon)
+            store.lock_assignments()  # the assigners' turn, as try_refresh() takes it
+            revision = store.state().fleet_revision
+            self._assign(store, net, stats, beliefs, plan.vehicles, horizon, revision)
 
     # -- assignments ---------------------------------------------------------------------
 
@@ -542,7 +543,10 @@ class Dispatcher:
         beliefs: Beliefs,
         plan: np.ndarray,
         horizon: int,
+        fleet_revision: int,
     ) -> None:
+        # The vehicles are read after the state whose `fleet_revision` is recorded: every
+        # change up to it is seen, and any later one leaves the assignments stale.
         vehicles = store.vehicles()
         orders = store.orders()
         placed = [v for v in vehicles if v.node_index is not None]
@@ -610,7 +614,7 @@ class Dispatcher:
         for v in vehicles:
             if v.node_index is None:
                 self._store(store, v.id, horizon, ("idle", None, ()), orders.get(v.id))
-        store.mark_assigned(horizon)
+        store.mark_assigned(horizon, fleet_revision)
 
     def _store(
         self,
@@ -681,14 +685,18 @@ class Dispatcher:
             stale = _stale(store.state(), horizon)
         if stale:
             with self.stores.write() as store:
-                # Locked: a concurrent assigner (another request or worker) waits, then sees
-                # the assignment done.
-                if _stale(store.state(for_update=True), horizon):
+                # A concurrent assigner (another request or worker) waits, then sees the
+                # assignment done; reports go on meanwhile (the state row is not held).
+                store.lock_assignments()
+                state = store.state()
+                if _stale(state, horizon):
                     stats, beliefs = current_beliefs(
                         self.ctx.settings, self.planner, store, current.network_id, net
                     )
                     vehicles = np.array(current.plan.vehicles, dtype=np.int64)
-                    self._assign(store, net, stats, beliefs, vehicles, horizon)
+                    self._assign(
+                        store, net, stats, beliefs, vehicles, horizon, state.fleet_revision
+                    )
         return current
 
     def assignment_if_current(

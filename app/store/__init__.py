@@ -329,8 +329,16 @@ class Store(Protocol):
     def order(self, vehicle_id: str) -> OrderRow | None: ...
     def orders(self) -> dict[str, OrderRow]: ...
     def put_order(self, order: OrderRow) -> None: ...
-    def mark_assigned(self, horizon: int) -> None:
-        """Record that assignments are current for the fleet revision and `horizon`."""
+    def lock_assignments(self) -> None:
+        """Take the assigners' turn until the transaction ends: a concurrent assigner waits,
+        then finds the assignments done.  A PostgreSQL advisory transaction lock, which leaves
+        the state row (every write updates it) free meanwhile; a no-op where writers are
+        serial anyway (SQLite, memory)."""
+        ...
+
+    def mark_assigned(self, horizon: int, fleet_revision: int) -> None:
+        """Record that assignments are current for `horizon` and `fleet_revision`, the fleet
+        revision of the state read before the fleet was (changes since stay stale)."""
         ...
 
     # -- plans

@@ -397,10 +397,13 @@ class MemoryStore:
         self._keep(self._t.orders, order.vehicle_id)
         self._t.orders[order.vehicle_id] = order
 
-    def mark_assigned(self, horizon: int) -> None:
+    def lock_assignments(self) -> None:
+        """A no-op: transactions are serialised by the stores' lock."""
+
+    def mark_assigned(self, horizon: int, fleet_revision: int) -> None:
         self._keep_scalars()
         t = self._t
-        t.assigned_revision = t.fleet_revision
+        t.assigned_revision = fleet_revision
         t.assigned_horizon = horizon
         t.revision += 1
 

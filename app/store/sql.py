@@ -426,6 +426,22 @@ _P_VEHICLE_AND_ORDER = Precompiled(
 )
 
 
+# The assigners' turn (SqlStore.lock_assignments): any fixed 64-bit number ("hailasgn").
+ASSIGNMENTS_LOCK = 0x6861_696C_6173_676E
+_LOCK_ASSIGNMENTS = Precompiled(
+    {"postgresql": select(func.pg_advisory_xact_lock(bindparam("b_key", type_=BigInteger)))}
+)
+_MARK_ASSIGNED = Precompiled(
+    update(ServiceState)
+    .where(ServiceState.id == 1)
+    .values(
+        assigned_revision=bindparam("b_fleet", type_=BigInteger),
+        assigned_horizon=bindparam("b_horizon", type_=BigInteger),
+        revision=ServiceState.revision + 1,
+    )
+)
+
+
 def _order(row: Any) -> OrderRow:
     return OrderRow(row[0], row[1], row[2], row[3], tuple(json.loads(row[4])), row[5])
 
@@ -854,16 +870,12 @@ class SqlStore:
         }
         (_INSERT_ORDER if order.version == 1 else _UPDATE_ORDER).execute(self._conn, params)
 
-    def mark_assigned(self, horizon: int) -> None:
-        self._conn.execute(
-            update(ServiceState)
-            .where(ServiceState.id == 1)
-            .values(
-                assigned_revision=ServiceState.fleet_revision,
-                assigned_horizon=horizon,
-                revision=ServiceState.revision + 1,
-            )
-        )
+    def lock_assignments(self) -> None:
+        if self._dialect() == "postgresql":
+            _LOCK_ASSIGNMENTS.execute(self._conn, {"b_key": ASSIGNMENTS_LOCK})
+
+    def mark_assigned(self, horizon: int, fleet_revision: int) -> None:
+        _MARK_ASSIGNED.execute(self._conn, {"b_horizon": horizon, "b_fleet": fleet_revision})
 
     # -- plans
 

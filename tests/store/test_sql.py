@@ -127,3 +127,42 @@ def _waiting_for_a_row(conn: Any) -> bool:
             )
         ).scalar_one()
     )
+
+
+def test_an_assignment_marks_the_fleet_revision_it_was_computed_from(database_url: str) -> None:
+    """A fleet change committed while assignments are computed leaves them stale."""
+    with ViewerClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
+        stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
+        with stores.write() as store:
+            seen = store.state().fleet_revision
+            store.bump_fleet()  # a change the assigner did not see
+            store.mark_assigned(7, seen)
+            state = store.state()
+        assert (state.assigned_revision, state.assigned_horizon) == (seen, 7)
+        assert state.fleet_revision == seen + 1
+
+
+def test_postgres_assigners_take_turns_without_holding_the_state_row(database_url: str) -> None:
+    """Two assigners exclude each other, and meanwhile reports (every write updates the state
+    row) go on: the assigners' turn is an advisory lock, not the row's."""
+    if not database_url.startswith("postgresql"):
+        pytest.skip("an advisory lock on PostgreSQL only (SQLite's writers are serial)")
+    with ViewerClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
+        stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
+        second_done = threading.Event()
+
+        def second_assigner() -> None:
+            with stores.write() as store:
+                store.lock_assignments()
+                second_done.set()
+
+        with stores.write() as first:
+            first.lock_assignments()
+            first.state()
+            thread = threading.Thread(target=second_assigner)
+            thread.start()
+            with stores.write() as report:  # not blocked by the assigner
+                report.advance("nobody", 5.0, fleet_changed=True, clock_start=0.0)
+            assert not second_done.wait(0.3)  # the second assigner waits its turn
+        thread.join(10.0)
+        assert second_done.is_set()
