@@ -39,7 +39,7 @@ MIGRATIONS = Path(migrations.__file__).resolve().parent
 
 MIGRATION_LOCK = 0x6861_696C_6D69_6772
 """The key of the PostgreSQL advisory lock migrations run under: any fixed 64-bit number
-("hailmigr")."""
+("hailmigr"), distinct from the node windows' lock (:data:`app.store.sql.NODE_WINDOWS_LOCK`)."""
 
 _LOCK = select(func.pg_advisory_xact_lock(bindparam("key", type_=BigInteger)))
 _BUSY_TIMEOUT_S = 60.0

@@ -87,8 +87,7 @@ def _replay(
 ) -> _Replay:
     out = _Replay()
     # In log order: the order ingest applied them in (node windows are counted against the
-    # watermarks of the batches before, and each node's batches are logged in the order they
-    # were applied: see app.observations.service.ingest).
+    # watermarks of the batches before; see SqlStore.lock_node_windows).
     for body in log.bodies(network_id):
         d = resolve(read_logged(body), net, horizon_s, forgetting)
         if d.node_windows:

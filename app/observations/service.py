@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 
 import numpy as np
@@ -37,13 +36,11 @@ def ingest(
 ) -> BatchAck:
     """Accept `batch` from the vehicle, or acknowledge it again if it is a retry.
 
-    The batch is resolved, the rows of the nodes it watched locked, then it is logged (a
-    retry finds its (vehicle, seq) taken, the one extra read is on that path), checked and
-    applied: any error undoes the whole transaction, log entry included, and the caller's
-    transaction makes the writes one unit.  Node observations are counted against their
-    nodes' watermarks, each pedestrian once however many shuttles saw it
-    (:mod:`app.observations.windows`), and each node's batches are logged in the order they
-    were applied, the order the log replay counts them in.  A batch more than
+    The batch is logged first (a retry finds its (vehicle, seq) taken, the one extra read is
+    on that path), then validated, then applied: any error undoes the whole transaction, log
+    entry included, and the caller's transaction makes the writes one unit.  Node
+    observations are counted against their nodes' watermarks, each pedestrian once however
+    many shuttles saw it (:mod:`app.observations.windows`).  A batch more than
     ``future_tolerance_s`` ahead of the event-time clock is refused, the first one too; an
     accepted one moves the clock by the quorum of :meth:`app.store.Store.advance`, which one
     shuttle alone cannot drag (unless it is the whole fleet).  The caller counts the
@@ -79,21 +76,10 @@ def ingest(
         view = store.ingest_view(vehicle_id)
     network_id = view.network_id
     net = store.network(network_id)
-    forgetting = forgetting_of(settings.half_life_s)
-    delta: Delta | None = None
-    marks: dict[int, int] = {}
-    if n_items <= settings.max_batch_items:
-        # An invalid batch is refused below, once it is known to be no retry.
-        with contextlib.suppress(Invalid):
-            delta = resolve(batch, net, settings.horizon_s, forgetting)
-    if delta is not None and delta.node_windows:
-        # Node windows are counted against the watermarks the batch finds, so the log replay,
-        # which goes by id, must meet the batches of a node in the order they were applied.
-        # Every node the batch adds to (its pickups' too) is locked at once, in index order,
-        # before the batch is logged: its id is drawn after every earlier batch of its nodes
-        # committed.  Batches with no node in common wait for nothing.
-        nodes = sorted({w[0] for w in delta.node_windows} | delta.node_customers.keys())
-        marks = store.node_watermarks(network_id, nodes)
+    if batch.node_observations:
+        # Before the batch is logged: batches with node windows are then logged in the order
+        # they are applied, which is the order the log replay counts them in.
+        store.lock_node_windows()
     inserted = store.log_batch(
         vehicle_id=vehicle_id,
         seq=batch.seq,
@@ -118,10 +104,12 @@ def ingest(
     clock = max(view.clock, settings.clock_start_s)
     if batch.event_time > clock + settings.future_tolerance_s:
         raise Invalid(_too_far_ahead(batch.event_time, clock, settings), field="event_time")
-    if delta is None:
-        delta = resolve(batch, net, settings.horizon_s, forgetting)  # raises its Invalid
+    forgetting = forgetting_of(settings.half_life_s)
+    delta = resolve(batch, net, settings.horizon_s, forgetting)
     if delta.node_windows:
-        count_node_windows(delta, marks, forgetting)
+        # Every node the batch adds to (its pickups' too) is locked at once, in index order.
+        nodes = sorted({w[0] for w in delta.node_windows} | delta.node_customers.keys())
+        count_node_windows(delta, store.node_watermarks(network_id, nodes), forgetting)
     store.add_stats(network_id, delta)
     changed = _apply_state(store, vehicle_id, delta, net.link_destination)
     clock = store.advance(

@@ -231,6 +231,17 @@ class Store(Protocol):
         """Append a batch to the log; False if (vehicle, seq) is already there."""
         ...
 
+    def lock_node_windows(self) -> None:
+        """Take the turn of batches with node observations, until the transaction ends.
+
+        Called before such a batch is logged.  Node windows are counted against watermarks
+        (:mod:`app.observations.windows`), so their result depends on the order batches are
+        applied, and the log replay applies them in log order: the lock makes the two orders
+        the same.  An advisory transaction lock on PostgreSQL; a no-op where writers are
+        serial anyway (SQLite, memory).
+        """
+        ...
+
     def node_watermarks(self, network_id: int, nodes: Sequence[int]) -> dict[int, int]:
         """The watermark (``observed_until_us``) of each of `nodes` (sorted, distinct).
 

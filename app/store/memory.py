@@ -213,6 +213,9 @@ class MemoryStore:
         self._t.batches[key] = (digest, n_observations, body)
         return True
 
+    def lock_node_windows(self) -> None:
+        """A no-op: transactions are serialised by the stores' lock."""
+
     def node_watermarks(self, network_id: int, nodes: Sequence[int]) -> dict[int, int]:
         marks = self._t.observed_until_us
         return {i: marks.get(i, 0) for i in nodes}

@@ -246,6 +246,12 @@ _NODE_WATERMARKS = Precompiled(
         .with_for_update(key_share=True),
     }
 )
+# The key of the PostgreSQL advisory lock that batches with node observations take before
+# they are logged (see SqlStore.lock_node_windows): any fixed 64-bit number ("hailnode").
+NODE_WINDOWS_LOCK = 0x6861_696C_6E6F_6465
+_LOCK_NODE_WINDOWS = Precompiled(
+    {"postgresql": select(func.pg_advisory_xact_lock(bindparam("b_key", type_=BigInteger)))}
+)
 
 
 def _pg_bulk_add(
@@ -373,7 +379,7 @@ _PLAN_COLUMNS = (
     PlanRecord.claimed_by,
 )
 # The lock of a plan being computed (SqlStores.plan_lock): on PostgreSQL a session advisory
-# lock of the two-integer kind, keyed by network and horizon (the migrations' lock is of the
+# lock of the two-integer kind, keyed by network and horizon (the node windows' lock is of the
 # one-bigint kind: the two never meet).
 _TRY_PLAN_LOCK = select(
     func.pg_try_advisory_lock(bindparam("k1", type_=Integer), bindparam("k2", type_=Integer))
@@ -616,6 +622,18 @@ class SqlStore:
     def log_batch(self, **values: Any) -> bool:
         params = {f"b_{c}": values[c] for c in _BATCH_COLUMNS}
         return _INSERT_BATCH.execute(self._conn, params).first() is not None
+
+    def lock_node_windows(self) -> None:
+        if self._dialect() == "postgresql":
+            # Node windows are counted against the watermarks their batch finds, so their
+            # result depends on the order batches are applied, and `hailfleet db rebuild`
+            # replays the log by id.  Concurrent transactions could apply batches in another
+            # order than their ids (each locks its node rows when it gets there), and the
+            # replay would then differ.  This lock, held to the end of the transaction and
+            # taken before the batch is logged, serializes the batches with node windows from
+            # before their ids are drawn until they commit: their log order is the order
+            # they were applied in.  Batches without node windows do not take it.
+            _LOCK_NODE_WINDOWS.execute(self._conn, {"b_key": NODE_WINDOWS_LOCK})
 
     def node_watermarks(self, network_id: int, nodes: Sequence[int]) -> dict[int, int]:
         if not nodes:

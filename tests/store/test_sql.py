@@ -1,10 +1,9 @@
 """The SQL store's node watermarks: read however the nodes are spread, moved only forward, and
-on PostgreSQL each node's batches logged in the order they are applied."""
+on PostgreSQL the turn of batches with node windows held to the end of the transaction."""
 
 from __future__ import annotations
 
 import threading
-import time
 from typing import Any
 
 import pytest
@@ -12,10 +11,9 @@ from sqlalchemy import create_engine, text
 
 from app.main import create_app
 from app.observations.delta import count_node_windows
-from app.observations.schemas import BatchCreate
-from app.observations.service import ingest
 from app.store.delta import Delta
-from tests.conftest import ADMIN, ViewerClient, make_settings, register
+from app.store.sql import NODE_WINDOWS_LOCK
+from tests.conftest import ADMIN, ViewerClient, make_settings
 
 N = 120
 
@@ -67,66 +65,27 @@ def test_watermarks_are_read_for_any_nodes_and_only_move_forward(database_url: s
             assert store.node_watermarks(nid, [3]) == {3: 40}
 
 
-def test_postgres_a_node_s_batches_draw_their_ids_in_the_order_they_are_applied(
-    database_url: str,
-) -> None:
-    """The log replay counts node windows in id order: a batch with a window at a node whose
-    row another transaction holds waits for it before it is logged, so its id comes after
-    that transaction's.  (Batches of different nodes wait for nothing.)"""
+def test_postgres_batches_with_node_windows_take_turns(database_url: str) -> None:
     if not database_url.startswith("postgresql"):
-        pytest.skip("concurrent writers on PostgreSQL only (SQLite's writers are serial)")
-    other = create_engine(database_url)
+        pytest.skip("an advisory lock on PostgreSQL only (SQLite's writers are serial)")
+    other = create_engine(database_url, isolation_level="AUTOCOMMIT")
     with ViewerClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
-        runtime = client.app.state.runtime  # type: ignore[attr-defined]
-        node = client.get("/v1/network").json()["nodes"][2]["id"]
-        vid, _auth = register(client)
-        body = {
-            "seq": 1,
-            "event_time": 10.0,
-            "node_observations": [
-                {"node": node, "non_customers": 1, "window_s": 10.0, "time": 10.0}
-            ],
-        }
-        sequence = "SELECT last_value, is_called FROM " + str(
-            other.connect().execute(text("SELECT pg_get_serial_sequence('batches', 'id')")).scalar()
-        )
-        done: list[Any] = []
+        stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
 
-        def report() -> None:
-            with runtime.stores.write() as store:
-                done.append(ingest(store, runtime, vid, BatchCreate.model_validate(body)))
+        def free() -> bool:
+            with other.connect() as conn:
+                taken = conn.execute(
+                    text("SELECT pg_try_advisory_xact_lock(:k)"), {"k": NODE_WINDOWS_LOCK}
+                ).scalar_one()
+            return bool(taken)
 
-        with other.connect() as holder:
-            holder.execute(
-                text(
-                    "SELECT node_index FROM node_stats WHERE node_index = 2 AND network_id = "
-                    "(SELECT id FROM networks WHERE current) FOR UPDATE"
-                )
-            )
-            before = holder.execute(text(sequence)).one()
-            thread = threading.Thread(target=report)
-            thread.start()
-            with other.connect() as watcher:
-                deadline = time.monotonic() + 10.0
-                while not _waiting_for_a_row(watcher) and time.monotonic() < deadline:
-                    time.sleep(0.02)
-                assert _waiting_for_a_row(watcher), "the batch never waited for the node's row"
-                assert watcher.execute(text(sequence)).one() == before  # no id drawn yet
-            holder.commit()
-        thread.join(10.0)
-        assert done and not done[0].duplicate
+        with stores.write() as store:
+            assert free()
+            store.lock_node_windows()
+            assert not free()  # held by this transaction
+            store.lock_node_windows()  # taking it again in the same transaction is fine
+        assert free()  # released with the transaction
     other.dispose()
-
-
-def _waiting_for_a_row(conn: Any) -> bool:
-    return bool(
-        conn.execute(
-            text(
-                "SELECT count(*) FROM pg_stat_activity WHERE datname = current_database() "
-                "AND wait_event_type = 'Lock' AND query LIKE '%node_stats%'"
-            )
-        ).scalar_one()
-    )
 
 
 def test_an_assignment_marks_the_fleet_revision_it_was_computed_from(database_url: str) -> None:
