@@ -291,6 +291,10 @@ async def as_vehicle(
         What `work` returned, once committed.
     """
     token = _token(credentials)
+    if token is None:  # refused without a turn at the writer or a read
+        refused = runtime.refusal(None, "vehicle", vehicle_id)
+        assert refused is not None
+        raise refused
 
     def job(store: Store) -> T:
         view = store.ingest_view(vehicle_id)

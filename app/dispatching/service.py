@@ -675,7 +675,8 @@ class Dispatcher:
         Returns
         -------
         Current or None
-            The horizon's plan, on which network; None while another worker computes it.
+            The horizon's plan, on which network; None while another worker computes it or
+            assigns.
         """
         current = self._ensure_plan()
         if current is None or not assign:
@@ -685,9 +686,12 @@ class Dispatcher:
             stale = _stale(store.state(), horizon)
         if stale:
             with self.stores.write() as store:
-                # A concurrent assigner (another request or worker) waits, then sees the
-                # assignment done; reports go on meanwhile (the state row is not held).
-                store.lock_assignments()
+                # Another assigner at work (another request or worker): give the turn and the
+                # connection back (None: wait, then ask again), rather than hold them, and
+                # keep reports from them, while it works.  Reports go on meanwhile either way:
+                # the state row is not held.
+                if not store.lock_assignments(wait=False):
+                    return None
                 state = store.state()
                 if _stale(state, horizon):
                     stats, beliefs = current_beliefs(

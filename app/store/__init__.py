@@ -172,8 +172,8 @@ class Store(Protocol):
 
     # -- clock and network
     def state(self, *, for_update: bool = False) -> StateRow:
-        """The service state; `for_update` locks its row until the transaction ends (so that
-        concurrent assigners take turns: they all end by updating it anyway)."""
+        """The service state; `for_update` locks its row until the transaction ends (every
+        write updates it: hold it briefly; assigners take :meth:`lock_assignments`)."""
         ...
 
     def current_network(self) -> tuple[int, Network]:
@@ -340,10 +340,11 @@ class Store(Protocol):
     def order(self, vehicle_id: str) -> OrderRow | None: ...
     def orders(self) -> dict[str, OrderRow]: ...
     def put_order(self, order: OrderRow) -> None: ...
-    def lock_assignments(self) -> None:
-        """Take the assigners' turn until the transaction ends: a concurrent assigner waits,
-        then finds the assignments done.  A PostgreSQL advisory transaction lock, which leaves
-        the state row (every write updates it) free meanwhile; a no-op where writers are
+    def lock_assignments(self, *, wait: bool = True) -> bool:
+        """Take the assigners' turn until the transaction ends, waiting for it unless not
+        `wait`; whether it was taken.  A concurrent assigner then waits (or is told no), and
+        finds the assignments done.  A PostgreSQL advisory transaction lock, which leaves the
+        state row (every write updates it) free meanwhile; always taken where writers are
         serial anyway (SQLite, memory)."""
         ...
 

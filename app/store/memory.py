@@ -400,8 +400,9 @@ class MemoryStore:
         self._keep(self._t.orders, order.vehicle_id)
         self._t.orders[order.vehicle_id] = order
 
-    def lock_assignments(self) -> None:
-        """A no-op: transactions are serialised by the stores' lock."""
+    def lock_assignments(self, *, wait: bool = True) -> bool:
+        """Always taken: transactions are serialised by the stores' lock."""
+        return True
 
     def mark_assigned(self, horizon: int, fleet_revision: int) -> None:
         self._keep_scalars()

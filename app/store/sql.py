@@ -423,9 +423,18 @@ _P_INGEST_VIEW = Precompiled(
         select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id")).scalar_subquery(),
     ).where(ServiceState.id == 1)
 )
-# A position report's vehicle row (locked as _P_VEHICLE_FOR_UPDATE locks it) and its order.
+# A position report's vehicle row (locked as _P_VEHICLE_FOR_UPDATE locks it) and its order,
+# and the row's revision twice: as locked, and in the statement's snapshot.  They differ when
+# the statement waited for the lock: PostgreSQL then returns the locked row as it is now but the
+# joined order as it was in the snapshot, which an assigner may have changed meanwhile.
+_SEEN = Vehicle.__table__.alias("seen")
 _P_VEHICLE_AND_ORDER = Precompiled(
-    select(*_VEHICLE.selected_columns, *_ORDER_COLUMNS)
+    select(
+        *_VEHICLE.selected_columns,
+        *_ORDER_COLUMNS,
+        Vehicle.revision,
+        select(_SEEN.c.revision).where(_SEEN.c.id == bindparam("b_id")).scalar_subquery(),
+    )
     .select_from(Vehicle.__table__.outerjoin(Assignment, Assignment.vehicle_id == Vehicle.id))
     .where(Vehicle.id == bindparam("b_id"))
     .with_for_update(key_share=True, of=Vehicle)
@@ -436,6 +445,9 @@ _P_VEHICLE_AND_ORDER = Precompiled(
 ASSIGNMENTS_LOCK = 0x6861_696C_6173_676E
 _LOCK_ASSIGNMENTS = Precompiled(
     {"postgresql": select(func.pg_advisory_xact_lock(bindparam("b_key", type_=BigInteger)))}
+)
+_TRY_LOCK_ASSIGNMENTS = Precompiled(
+    {"postgresql": select(func.pg_try_advisory_xact_lock(bindparam("b_key", type_=BigInteger)))}
 )
 _MARK_ASSIGNED = Precompiled(
     update(ServiceState)
@@ -815,7 +827,9 @@ class SqlStore:
         row = _P_VEHICLE_AND_ORDER.execute(self._conn, {"b_id": vehicle_id}).first()
         if row is None:
             return None
-        return VehicleRow(*row[:5]), None if row[5] is None else _order(row[5:])
+        if row[11] != row[12]:  # it waited for the lock: the order is read again, now
+            return VehicleRow(*row[:5]), self.order(vehicle_id)
+        return VehicleRow(*row[:5]), None if row[5] is None else _order(row[5:11])
 
     def move_vehicle(
         self,
@@ -888,9 +902,14 @@ class SqlStore:
         }
         (_INSERT_ORDER if order.version == 1 else _UPDATE_ORDER).execute(self._conn, params)
 
-    def lock_assignments(self) -> None:
-        if self._dialect() == "postgresql":
-            _LOCK_ASSIGNMENTS.execute(self._conn, {"b_key": ASSIGNMENTS_LOCK})
+    def lock_assignments(self, *, wait: bool = True) -> bool:
+        if self._dialect() != "postgresql":
+            return True
+        params = {"b_key": ASSIGNMENTS_LOCK}
+        if wait:
+            _LOCK_ASSIGNMENTS.execute(self._conn, params)
+            return True
+        return bool(_TRY_LOCK_ASSIGNMENTS.execute(self._conn, params).scalar_one())
 
     def mark_assigned(self, horizon: int, fleet_revision: int) -> None:
         _MARK_ASSIGNED.execute(self._conn, {"b_horizon": horizon, "b_fleet": fleet_revision})

@@ -4,6 +4,7 @@ pedestrians at a node count once however many shuttles report them."""
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -12,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import event
 
-from app.db import create_db_engine, writer_slots
+from app.db import IDLE_PING_S, create_db_engine, writer_slots
 from app.group_commit import GroupCommit
 from app.main import create_app
 from app.observations.schemas import BatchAck, BatchCreate
@@ -91,6 +92,7 @@ def test_a_position_report_is_six_statements(
     body = _batch(1, links[0], nodes[0])
     del body["node_observations"]
     first = client.post(f"/v1/vehicles/{vid}/observations", json=body, headers=auth)
+    idle_since = time.monotonic()  # its connection is back in the pool
     assert first.status_code == 200, first.text
     statements: list[str] = []
     run_sql = _driver.run_sql
@@ -121,7 +123,8 @@ def test_a_position_report_is_six_statements(
         "UPDATE vehicles",
         "UPDATE service_state vehicles",
     ]
-    assert pings == []
+    if time.monotonic() - idle_since < IDLE_PING_S:  # else it idled long enough for a ping
+        assert pings == []
 
 
 def test_a_retry_is_acknowledged_and_counted_once(client: TestClient) -> None:

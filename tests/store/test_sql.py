@@ -4,6 +4,7 @@ on PostgreSQL the turn of batches with node windows held to the end of the trans
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any
 
 import pytest
@@ -11,9 +12,10 @@ from sqlalchemy import create_engine, text
 
 from app.main import create_app
 from app.observations.delta import count_node_windows
+from app.store import OrderRow
 from app.store.delta import Delta
 from app.store.sql import NODE_WINDOWS_LOCK
-from tests.conftest import ADMIN, ViewerClient, make_settings
+from tests.conftest import ADMIN, ViewerClient, make_settings, register
 
 N = 120
 
@@ -116,12 +118,66 @@ def test_postgres_assigners_take_turns_without_holding_the_state_row(database_ur
                 second_done.set()
 
         with stores.write() as first:
-            first.lock_assignments()
+            assert first.lock_assignments()
             first.state()
             thread = threading.Thread(target=second_assigner)
             thread.start()
             with stores.write() as report:  # not blocked by the assigner
+                report.session.execute(text("SET LOCAL lock_timeout = '5s'"))
                 report.advance("nobody", 5.0, fleet_changed=True, clock_start=0.0)
+            with stores.write() as reader:  # a read that would assign is told no at once
+                assert reader.lock_assignments(wait=False) is False
             assert not second_done.wait(0.3)  # the second assigner waits its turn
         thread.join(10.0)
         assert second_done.is_set()
+
+
+def test_postgres_a_report_that_waited_for_its_vehicle_sees_the_order_given_meanwhile(
+    database_url: str,
+) -> None:
+    """A report that waits for its vehicle's row (another batch of that vehicle holds it) reads
+    the order as it is once the row is its own, not as it was when it began to wait."""
+    if not database_url.startswith("postgresql"):
+        pytest.skip("concurrent writers on PostgreSQL only (SQLite's writers are serial)")
+    other = create_engine(database_url)
+    with ViewerClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
+        stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
+        vid, _auth = register(client)
+        with stores.write() as store:
+            store.put_order(OrderRow(vid, 0, "wait", 1, (), 1))
+        found: list[Any] = []
+
+        def report() -> None:
+            with stores.write() as store:
+                found.append(store.vehicle_and_order(vid))
+
+        with other.connect() as holder:
+            holder.execute(
+                text("UPDATE vehicles SET revision = revision + 1 WHERE id = :v"), {"v": vid}
+            )
+            thread = threading.Thread(target=report)
+            thread.start()
+            with other.connect() as watcher:
+                deadline = time.monotonic() + 10.0
+                while not _waiting_on(watcher, "vehicles") and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                assert _waiting_on(watcher, "vehicles"), "the report never waited for the row"
+            with stores.write() as store:  # an assigner's new order, while the report waits
+                store.put_order(OrderRow(vid, 0, "wait", 2, (), 2))
+            holder.commit()
+        thread.join(10.0)
+        assert found and found[0] is not None
+        assert found[0][1] == OrderRow(vid, 0, "wait", 2, (), 2)
+    other.dispose()
+
+
+def _waiting_on(conn: Any, table: str) -> bool:
+    return bool(
+        conn.execute(
+            text(
+                "SELECT count(*) FROM pg_stat_activity WHERE datname = current_database() "
+                "AND wait_event_type = 'Lock' AND query LIKE :q"
+            ),
+            {"q": f"%FROM {table}%"},
+        ).scalar_one()
+    )
