@@ -448,7 +448,8 @@ class Dispatcher:
 
     def wait_for_plan(self) -> None:
         """Wait while another worker computes the current horizon's plan: until it is done,
-        or its lock is free (the plan was given up, or its claimer is gone).
+        or its lock is free (the plan was given up, or its claimer is gone); with the plan
+        done, until no other worker is assigning (:meth:`try_refresh` found one).
 
         It reads only, and holds the plan's lock only for an instant when it tries it: the
         caller needs no turn at the write gate meanwhile (see :mod:`app.deps`).  Then ask
@@ -461,8 +462,10 @@ class Dispatcher:
                 network_id, _net = store.current_network()
                 horizon = self.current_horizon(store)
                 plan = store.plan(network_id, horizon)
-                if _standing(plan, store):
-                    return
+                standing = _standing(plan, store)
+            if standing:
+                self.stores.wait_for_assigner()
+                return
             if (
                 plan is not None
                 and plan.status == "computing"

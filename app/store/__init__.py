@@ -400,6 +400,12 @@ class Stores(Protocol):
 
     def write(self) -> AbstractContextManager[Store]: ...
     def read(self) -> AbstractContextManager[Store]: ...
+    def wait_for_assigner(self) -> None:
+        """Wait until no transaction holds the assigners' turn
+        (:meth:`Store.lock_assignments`), outside any transaction and without a turn at the
+        write gate.  It returns at once where writers are serial (SQLite, memory)."""
+        ...
+
     def plan_lock(self, network_id: int, horizon: int) -> AbstractContextManager[bool]:
         """Try to take the lock of the horizon's plan, without waiting; held for the block.
 

@@ -527,6 +527,10 @@ class MemoryStores:
         with self._lock:
             yield MemoryStore(self._tables)
 
+    def wait_for_assigner(self) -> None:
+        """:meth:`app.store.Stores.wait_for_assigner`: nothing to wait for (transactions are
+        serialised by the stores' lock)."""
+
     @contextmanager
     def plan_lock(self, network_id: int, horizon: int) -> Iterator[bool]:
         """:meth:`app.store.Stores.plan_lock`: one lock for every plan (the tables, and so

@@ -449,6 +449,8 @@ _LOCK_ASSIGNMENTS = Precompiled(
 _TRY_LOCK_ASSIGNMENTS = Precompiled(
     {"postgresql": select(func.pg_try_advisory_xact_lock(bindparam("b_key", type_=BigInteger)))}
 )
+_WAIT_FOR_ASSIGNER = select(func.pg_advisory_lock_shared(bindparam("b_key", type_=BigInteger)))
+_DONE_WAITING = select(func.pg_advisory_unlock_shared(bindparam("b_key", type_=BigInteger)))
 _MARK_ASSIGNED = Precompiled(
     update(ServiceState)
     .where(ServiceState.id == 1)
@@ -1068,6 +1070,20 @@ class SqlStores:
         """A read-only transaction (never committed)."""
         with self.read_factory() as session:
             yield SqlStore(session, self.networks)
+
+    def wait_for_assigner(self) -> None:
+        """:meth:`app.store.Stores.wait_for_assigner`: on PostgreSQL the shared kind of the
+        assigners' advisory lock, taken on a reader connection (it waits for the assigner's
+        transaction to end) and given back at once."""
+        if self.dialect != "postgresql":
+            return
+        with self.reader.connect() as conn:
+            conn.execute(_WAIT_FOR_ASSIGNER, {"b_key": ASSIGNMENTS_LOCK})
+            try:
+                conn.execute(_DONE_WAITING, {"b_key": ASSIGNMENTS_LOCK})
+            except DBAPIError:
+                # Closing the session gives the lock back as surely (not to the pool with it).
+                conn.invalidate()
 
     @contextmanager
     def plan_lock(self, network_id: int, horizon: int) -> Iterator[bool]:

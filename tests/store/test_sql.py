@@ -110,26 +110,35 @@ def test_postgres_assigners_take_turns_without_holding_the_state_row(database_ur
         pytest.skip("an advisory lock on PostgreSQL only (SQLite's writers are serial)")
     with ViewerClient(create_app(make_settings(database_url), migrate_on_start=False)) as client:
         stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
-        second_done = threading.Event()
+        second_done, waited = threading.Event(), threading.Event()
 
         def second_assigner() -> None:
             with stores.write() as store:
                 store.lock_assignments()
                 second_done.set()
 
+        def waiter() -> None:  # a read that found an assigner at work, waiting without a turn
+            stores.wait_for_assigner()
+            waited.set()
+
         with stores.write() as first:
             assert first.lock_assignments()
             first.state()
             thread = threading.Thread(target=second_assigner)
             thread.start()
+            waiting = threading.Thread(target=waiter)
+            waiting.start()
             with stores.write() as report:  # not blocked by the assigner
                 report.session.execute(text("SET LOCAL lock_timeout = '5s'"))
                 report.advance("nobody", 5.0, fleet_changed=True, clock_start=0.0)
             with stores.write() as reader:  # a read that would assign is told no at once
                 assert reader.lock_assignments(wait=False) is False
             assert not second_done.wait(0.3)  # the second assigner waits its turn
+            assert not waited.is_set()
         thread.join(10.0)
-        assert second_done.is_set()
+        waiting.join(10.0)
+        assert second_done.is_set() and waited.is_set()
+        stores.wait_for_assigner()  # nobody at work: at once
 
 
 def test_postgres_a_report_that_waited_for_its_vehicle_sees_the_order_given_meanwhile(
