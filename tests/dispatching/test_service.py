@@ -6,6 +6,9 @@ import os
 import socket
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -428,3 +431,63 @@ def test_a_current_order_is_read_in_one_statement(
     _other, other_auth = register(client)
     r = client.get(f"/v1/vehicles/{vid}/assignment", headers=other_auth)
     assert (r.status_code, r.json()["error"]) == (403, "forbidden"), r.text
+
+
+class _ChangeMeanwhile:
+    """Stores whose write transactions bump the fleet right after the first state read that
+    follows the assigners' lock: a report committed while the assigner works, as it would
+    interleave on PostgreSQL."""
+
+    def __init__(self, stores: Any) -> None:
+        self._stores = stores
+        self.revisions: list[int] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stores, name)
+
+    @contextmanager
+    def write(self) -> Iterator[Any]:
+        with self._stores.write() as store:
+            yield _Store(store, self.revisions)
+
+
+class _Store:
+    def __init__(self, store: Any, revisions: list[int]) -> None:
+        self._store, self._revisions, self._locked = store, revisions, False
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._store, name)
+
+    def lock_assignments(self, *, wait: bool = True) -> bool:
+        self._locked = self._store.lock_assignments(wait=wait)
+        return self._locked
+
+    def state(self, *, for_update: bool = False) -> Any:
+        state = self._store.state(for_update=for_update)
+        if self._locked:
+            self._locked = False
+            self._revisions.append(state.fleet_revision)
+            self._store.bump_fleet()  # the change the assigner did not see
+        return state
+
+
+def test_a_change_committed_while_the_fleet_is_assigned_leaves_it_stale(
+    client: TestClient,
+) -> None:
+    """The assigner records the fleet revision it read before the vehicles, so a change that
+    lands meanwhile is assigned by the next read, not taken as done."""
+    node = client.get("/v1/network").json()["nodes"][3]["id"]
+    vid, auth = register(client)
+    _report(client, vid, auth, 1, node, 5.0)
+    assert client.get(f"/v1/vehicles/{vid}/assignment", headers=auth).status_code == 200
+    runtime = client.app.state.runtime  # type: ignore[attr-defined]
+    with runtime.stores.write() as store:
+        store.bump_fleet()  # the fleet changed (a registration, say): assignments are stale
+    stores = _ChangeMeanwhile(runtime.stores)
+    ctx = SimpleNamespace(settings=runtime.settings, metrics=runtime.metrics, stores=stores)
+    assert Dispatcher(ctx).try_refresh() is not None  # type: ignore[arg-type]
+    with runtime.stores.read() as store:
+        state = store.state()
+    assert stores.revisions, "no assignment was made"
+    assert state.assigned_revision == stores.revisions[0]
+    assert state.fleet_revision == stores.revisions[0] + 1  # still stale
