@@ -345,7 +345,7 @@ class MemoryStore:
         self._t.fleet_revision += 1
         self._t.revision += 1
 
-    def vehicle(self, vehicle_id: str, *, for_update: bool = False) -> VehicleRow | None:
+    def vehicle(self, vehicle_id: str) -> VehicleRow | None:
         return self._t.vehicles.get(vehicle_id)
 
     def vehicle_and_order(self, vehicle_id: str) -> tuple[VehicleRow, OrderRow | None] | None:

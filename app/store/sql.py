@@ -86,7 +86,8 @@ _STATE = Precompiled(_STATE_SELECT)
 # serialized.
 _STATE_FOR_UPDATE = Precompiled(_STATE_SELECT.with_for_update(key_share=True))
 _CURRENT_NETWORK = Precompiled(select(NetworkRecord.id).where(NetworkRecord.current))
-_TOKEN_HASH = Precompiled(select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id")))
+_TOKEN_OF = select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id"))
+_TOKEN_HASH = Precompiled(_TOKEN_OF)
 _TOKEN_OWNER = Precompiled(
     select(Vehicle.id).where(Vehicle.token_hash == bindparam("b_hash")).limit(1)
 )
@@ -178,10 +179,6 @@ _MOVE_XY = _MOVE.values(x=bindparam("b_x"), y=bindparam("b_y"))
 _VEHICLE_BY_ID = _VEHICLE.where(Vehicle.id == bindparam("b_id"))
 # The statements of position reports and assignment reads, compiled once (see Precompiled).
 _P_VEHICLE = Precompiled(_VEHICLE_BY_ID)
-# FOR NO KEY UPDATE: the lock the UPDATE takes anyway; a plain FOR UPDATE would conflict with
-# the key-share lock that inserting a batch (its foreign key) holds.  A no-op on SQLite, whose
-# writers are serialized.
-_P_VEHICLE_FOR_UPDATE = Precompiled(_VEHICLE_BY_ID.with_for_update(key_share=True))
 _P_VEHICLES = Precompiled(_VEHICLE.order_by(Vehicle.id))
 _P_MOVE = Precompiled(_MOVE)
 _P_MOVE_XY = Precompiled(_MOVE_XY)
@@ -249,7 +246,8 @@ _NODE_WATERMARKS = Precompiled(
 # The key of the PostgreSQL advisory lock that batches with node observations take before
 # they are logged (see SqlStore.lock_node_windows): any fixed 64-bit number ("hailnode").
 NODE_WINDOWS_LOCK = 0x6861_696C_6E6F_6465
-_LOCK_NODE_WINDOWS = Precompiled(
+# A transaction's advisory lock of key ``b_key``: the node windows' and the assigners'.
+_XACT_LOCK = Precompiled(
     {"postgresql": select(func.pg_advisory_xact_lock(bindparam("b_key", type_=BigInteger)))}
 )
 
@@ -402,7 +400,7 @@ _P_VIEW = Precompiled(
     select(
         *_STATE_SELECT.selected_columns,
         _NET_ID,
-        select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id")).scalar_subquery(),
+        _TOKEN_OF.scalar_subquery(),
         _VIEW_PLAN.with_only_columns(PlanRecord.status).scalar_subquery(),
         _VIEW_PLAN.with_only_columns(PlanRecord.n_vehicles).scalar_subquery(),
         _PLACED.scalar_subquery(),
@@ -420,10 +418,12 @@ _P_INGEST_VIEW = Precompiled(
     select(
         ServiceState.clock,
         _NET_ID,
-        select(Vehicle.token_hash).where(Vehicle.id == bindparam("b_id")).scalar_subquery(),
+        _TOKEN_OF.scalar_subquery(),
     ).where(ServiceState.id == 1)
 )
-# A position report's vehicle row (locked as _P_VEHICLE_FOR_UPDATE locks it) and its order,
+# A position report's vehicle row, locked FOR NO KEY UPDATE (the lock the UPDATE takes anyway;
+# a plain FOR UPDATE would conflict with the key-share lock that inserting a batch, its foreign
+# key, holds; a no-op on SQLite, whose writers are serialized), and its order,
 # and the row's revision twice: as locked, and in the statement's snapshot.  They differ when
 # the statement waited for the lock: PostgreSQL then returns the locked row as it is now but the
 # joined order as it was in the snapshot, which an assigner may have changed meanwhile.
@@ -443,9 +443,6 @@ _P_VEHICLE_AND_ORDER = Precompiled(
 
 # The assigners' turn (SqlStore.lock_assignments): any fixed 64-bit number ("hailasgn").
 ASSIGNMENTS_LOCK = 0x6861_696C_6173_676E
-_LOCK_ASSIGNMENTS = Precompiled(
-    {"postgresql": select(func.pg_advisory_xact_lock(bindparam("b_key", type_=BigInteger)))}
-)
 _TRY_LOCK_ASSIGNMENTS = Precompiled(
     {"postgresql": select(func.pg_try_advisory_xact_lock(bindparam("b_key", type_=BigInteger)))}
 )
@@ -647,7 +644,7 @@ class SqlStore:
             # taken before the batch is logged, serializes the batches with node windows from
             # before their ids are drawn until they commit: their log order is the order
             # they were applied in.  Batches without node windows do not take it.
-            _LOCK_NODE_WINDOWS.execute(self._conn, {"b_key": NODE_WINDOWS_LOCK})
+            _XACT_LOCK.execute(self._conn, {"b_key": NODE_WINDOWS_LOCK})
 
     def node_watermarks(self, network_id: int, nodes: Sequence[int]) -> dict[int, int]:
         if not nodes:
@@ -820,9 +817,8 @@ class SqlStore:
     def bump_fleet(self) -> None:
         self._conn.execute(_BUMP_FLEET)
 
-    def vehicle(self, vehicle_id: str, *, for_update: bool = False) -> VehicleRow | None:
-        statement = _P_VEHICLE_FOR_UPDATE if for_update else _P_VEHICLE
-        row = statement.execute(self._conn, {"b_id": vehicle_id}).first()
+    def vehicle(self, vehicle_id: str) -> VehicleRow | None:
+        row = _P_VEHICLE.execute(self._conn, {"b_id": vehicle_id}).first()
         return None if row is None else VehicleRow(*row)
 
     def vehicle_and_order(self, vehicle_id: str) -> tuple[VehicleRow, OrderRow | None] | None:
@@ -909,7 +905,7 @@ class SqlStore:
             return True
         params = {"b_key": ASSIGNMENTS_LOCK}
         if wait:
-            _LOCK_ASSIGNMENTS.execute(self._conn, params)
+            _XACT_LOCK.execute(self._conn, params)
             return True
         return bool(_TRY_LOCK_ASSIGNMENTS.execute(self._conn, params).scalar_one())
 
