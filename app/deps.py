@@ -158,7 +158,12 @@ ReaderDep = Annotated[None, Depends(require_reader)]
 
 
 async def up_to_date(
-    runtime: Runtime, *, assign: bool, held: bool = False, bounded: bool = True
+    runtime: Runtime,
+    *,
+    assign: bool,
+    held: bool = False,
+    bounded: bool = True,
+    since: int | None = None,
 ) -> Current:
     """What :meth:`Dispatcher.fresh` finds without a turn at the write gate, else what
     :meth:`Dispatcher.try_refresh` makes under one (held only while it runs: it commits its
@@ -172,16 +177,28 @@ async def up_to_date(
     request, to write the assignments or compute the plan.  A caller that `held` a turn
     already keeps it throughout, and waits under it; `bounded` as for
     :meth:`app.write_gate.WriteGate.turn` (streams wait without a bound).
+
+    The assignments must reflect the fleet revision `since` (:meth:`Dispatcher.try_refresh`;
+    default: the revision as :meth:`Dispatcher.fresh` finds it).
     """
     dispatcher = Dispatcher(runtime)
-    found = await run_in_threadpool(dispatcher.fresh, assign=assign)
-    if found is not None:
+
+    def first() -> Current | int | None:
+        found = dispatcher.fresh(assign=assign, since=since)
+        if found is not None or not assign or since is not None:
+            return found
+        return dispatcher.fleet_revision()
+
+    found = await run_in_threadpool(first)
+    if isinstance(found, Current):
         return found
+    if found is not None:
+        since = found
     if held:
-        return await run_in_threadpool(dispatcher.refresh, assign=assign)
+        return await run_in_threadpool(dispatcher.refresh, assign=assign, since=since)
     while True:
         async with runtime.write_gate.turn(bounded=bounded):
-            made = await run_in_threadpool(dispatcher.try_refresh, assign=assign)
+            made = await run_in_threadpool(dispatcher.try_refresh, assign=assign, since=since)
         if made is not None:
             return made
         await run_in_threadpool(dispatcher.wait_for_plan)
@@ -232,23 +249,25 @@ async def vehicle_assignment(
     token = _token(credentials)
     dispatcher = Dispatcher(runtime)
 
-    def quick() -> AssignmentPublic | None:
+    def quick() -> AssignmentPublic | int | None:
         if token is None:  # refused (401) without reading the database, the long way
             return None
         if "\x00" in vehicle_id:  # no id holds one, and PostgreSQL refuses it in a parameter
             return None
         with runtime.stores.read() as store:
             view = store.assignment_view(vehicle_id)
-            seen = _Viewed(view, vehicle_id, store)
-            if runtime.refusal(token, "vehicle", vehicle_id, lookup=seen) is not None:
+            lookup = _Viewed(view, vehicle_id, store)
+            if runtime.refusal(token, "vehicle", vehicle_id, lookup=lookup) is not None:
                 return None
-            return dispatcher.assignment_if_current(store, view, vehicle_id)
+            found = dispatcher.assignment_if_current(store, view, vehicle_id)
+            return view.state.fleet_revision if found is None else found
 
     found = await run_in_threadpool(quick)
-    if found is not None:
+    if isinstance(found, AssignmentPublic):
         return found
+    seen = found  # the fleet as the read found it, which the answer must reflect
     await run_in_threadpool(_check, runtime, token, "vehicle", vehicle_id)
-    current = await up_to_date(runtime, assign=True)
+    current = await up_to_date(runtime, assign=True, since=seen)
 
     def read() -> AssignmentPublic:
         with runtime.stores.read() as store:

@@ -103,9 +103,8 @@ log = logging.getLogger("hailfleet")
 # older than this (wall-clock seconds) is taken to be a dead worker's; a plan takes well under a
 # second.
 _TAKEOVER_S = 10.0
-# While another worker computes a plan: how often the plan is read, and its lock tried.
-_POLL_S = 0.01
-_PROBE_S = 0.1
+# How often a claim without an owner is read again while it stands.
+_POLL_S = 0.1
 
 
 def _owner() -> str:
@@ -396,7 +395,10 @@ class Dispatcher:
     # -- horizons and plans --------------------------------------------------------------
 
     def current_horizon(self, store: Store) -> int:
-        return math.floor(store.state().clock / self.horizon_s)
+        return self._horizon_at(store.state().clock)
+
+    def _horizon_at(self, clock: float) -> int:
+        return math.floor(clock / self.horizon_s)
 
     def _ensure_plan(self) -> Current | None:
         """The current horizon's plan, computed here if no other worker is computing it; None
@@ -447,17 +449,18 @@ class Dispatcher:
         return taken
 
     def wait_for_plan(self) -> None:
-        """Wait while another worker computes the current horizon's plan: until it is done,
-        or its lock is free (the plan was given up, or its claimer is gone); with the plan
-        done, until no other worker is assigning (:meth:`try_refresh` found one).
-
-        It reads only, and holds the plan's lock only for an instant when it tries it: the
-        caller needs no turn at the write gate meanwhile (see :mod:`app.deps`).  Then ask
+        """Wait while another worker computes the current horizon's plan: until its lock is
+        free (the plan is done or given up, or its claimer is gone); with the plan done, until
+        no other worker is assigning (:meth:`try_refresh` found one).  Then ask
         :meth:`try_refresh` again.
+
+        It blocks on the locks (:meth:`Stores.wait_for_plan_lock`,
+        :meth:`Stores.wait_for_assigner`) rather than reading the plan over and over: waiters
+        cost the database nothing while they wait, however many there are.  It holds no turn
+        at the write gate meanwhile (see :mod:`app.deps`).  Only a claim that cannot be
+        checked (no owner) is read again every ``_POLL_S`` until its timeout.
         """
-        probed = time.monotonic()  # the caller just found the lock held
         while True:
-            time.sleep(_POLL_S)
             with self.stores.read() as store:
                 network_id, _net = store.current_network()
                 horizon = self.current_horizon(store)
@@ -471,12 +474,10 @@ class Dispatcher:
                 and plan.status == "computing"
                 and not _abandoned(plan, time.time())
             ):
-                continue  # a claim that cannot be checked: wait for it or its timeout
-            if time.monotonic() - probed >= _PROBE_S:
-                with self.stores.plan_lock(network_id, horizon) as free:
-                    if free:
-                        return
-                probed = time.monotonic()
+                time.sleep(_POLL_S)  # a claim that cannot be checked: its timeout
+                continue
+            self.stores.wait_for_plan_lock(network_id, horizon)
+            return
 
     def _compute_claimed(self, network_id: int, net: Network, horizon: int) -> None:
         """Compute a plan this worker has claimed; give the claim up if that fails."""
@@ -633,35 +634,44 @@ class Dispatcher:
         elif (old.horizon, old.kind, old.node_index, old.route) != (horizon, kind, node, route):
             store.put_order(OrderRow(vehicle_id, horizon, kind, node, route, old.version + 1))
 
-    def fresh(self, *, assign: bool = True) -> Current | None:
+    def fresh(self, *, assign: bool = True, since: int | None = None) -> Current | None:
         """The current plan (and, with `assign`, assignments) if nothing needs bringing up to
         date, else ``None``: one read transaction, no write.
 
         Most reads find it so (the plan is made once a horizon, and assignments change only
         when the fleet did); they need no turn at the write gate.  ``None`` calls for
-        :meth:`refresh`.
+        :meth:`refresh`.  `since` as for :meth:`try_refresh`.
         """
         with self.stores.read() as store:
             network_id, net = store.current_network()
-            horizon = self.current_horizon(store)
+            state = store.state()
+            horizon = self._horizon_at(state.clock)
             plan = store.plan(network_id, horizon)
             if not _standing(plan, store):
                 return None
-            if assign and _stale(store.state(), horizon):
+            if assign and _stale(state, horizon, since):
                 return None
             return Current(plan, network_id, net, horizon)
 
-    def refresh(self, *, assign: bool = True) -> Current:
+    def fleet_revision(self) -> int:
+        """The fleet's revision now (what a `since` is pinned to)."""
+        with self.stores.read() as store:
+            return store.state().fleet_revision
+
+    def refresh(self, *, assign: bool = True, since: int | None = None) -> Current:
         """Make the plan and the stored assignments current, in transactions of its own.
 
         :meth:`try_refresh`, waiting (:meth:`wait_for_plan`) while another worker computes the
         horizon's plan.  Read the result afterwards, in a transaction begun after this returns.
+        Without `since`, the assignments must reflect the fleet as it is when this begins.
         """
-        while (current := self.try_refresh(assign=assign)) is None:
+        if assign and since is None:
+            since = self.fleet_revision()
+        while (current := self.try_refresh(assign=assign, since=since)) is None:
             self.wait_for_plan()
         return current
 
-    def try_refresh(self, *, assign: bool = True) -> Current | None:
+    def try_refresh(self, *, assign: bool = True, since: int | None = None) -> Current | None:
         """Make the plan and the stored assignments current, unless another worker is
         computing the horizon's plan (None: :meth:`wait_for_plan`, then try again).
 
@@ -674,6 +684,12 @@ class Dispatcher:
         ----------
         assign
             Bring the assignments up to date too (else only the plan).
+        since
+            With `assign`: the fleet revision the assignments must reflect at least, the one
+            the caller saw before it asked (default: the fleet's revision when it is read
+            here).  Changes made since then may or may not be reflected: under a fleet that
+            changes all the time, a reader then waits for one assigner at most, the first to
+            have read the fleet after `since`, not for the fleet to stand still.
 
         Returns
         -------
@@ -686,7 +702,7 @@ class Dispatcher:
             return current
         net, horizon = current.net, current.horizon
         with self.stores.read() as store:
-            stale = _stale(store.state(), horizon)
+            stale = _stale(store.state(), horizon, since)
         if stale:
             with self.stores.write() as store:
                 # Another assigner at work (another request or worker): give the turn and the
@@ -696,7 +712,7 @@ class Dispatcher:
                 if not store.lock_assignments(wait=False):
                     return None
                 state = store.state()
-                if _stale(state, horizon):
+                if _stale(state, horizon, since):
                     stats, beliefs = current_beliefs(
                         self.ctx.settings, self.planner, store, current.network_id, net
                     )
@@ -716,7 +732,7 @@ class Dispatcher:
         snapshot: the assignments were made for the fleet's revision and the clock's horizon,
         and that horizon's plan is done and stands for the placed fleet.
         """
-        horizon = math.floor(view.state.clock / self.horizon_s)
+        horizon = self._horizon_at(view.state.clock)
         if _stale(view.state, horizon):
             return None
         if view.plan_status != "done" or view.plan_vehicles is None:
@@ -861,9 +877,11 @@ class Dispatcher:
         )
 
 
-def _stale(state: StateRow, horizon: int) -> bool:
-    """Whether the stored assignments predate the fleet's last change or `horizon`."""
-    return state.assigned_revision != state.fleet_revision or state.assigned_horizon != horizon
+def _stale(state: StateRow, horizon: int, since: int | None = None) -> bool:
+    """Whether the stored assignments were made for another horizon than `horizon`, or before
+    the fleet's revision `since` (default: its last change)."""
+    wanted = state.fleet_revision if since is None else min(since, state.fleet_revision)
+    return state.assigned_revision < wanted or state.assigned_horizon != horizon
 
 
 def _time_or_none(value: float) -> float | None:

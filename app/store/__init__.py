@@ -418,6 +418,16 @@ class Stores(Protocol):
         """
         ...
 
+    def wait_for_plan_lock(self, network_id: int, horizon: int) -> None:
+        """Wait until no worker holds the lock of the horizon's plan (:meth:`plan_lock`), and
+        return at once if none does; outside any transaction, without a turn at the write
+        gate, and without reading the database while it waits.
+
+        A worker computing a plan holds the lock until the plan (and the assignments made with
+        it) is committed or given up, or until it dies: then ask again.
+        """
+        ...
+
 
 class Context(Protocol):
     """What the services need from the process that runs them."""

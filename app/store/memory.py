@@ -541,3 +541,9 @@ class MemoryStores:
         finally:
             if held:
                 self._plan_lock.release()
+
+    def wait_for_plan_lock(self, network_id: int, horizon: int) -> None:
+        """:meth:`app.store.Stores.wait_for_plan_lock`: the one plan lock, taken and given
+        back."""
+        with self._plan_lock:
+            pass

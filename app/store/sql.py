@@ -11,7 +11,7 @@ import fcntl
 import json
 import os
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -23,6 +23,7 @@ from sqlalchemy import (
     Engine,
     Float,
     Integer,
+    Select,
     String,
     any_,
     bindparam,
@@ -384,6 +385,12 @@ _TRY_PLAN_LOCK = select(
 )
 _PLAN_UNLOCK = select(
     func.pg_advisory_unlock(bindparam("k1", type_=Integer), bindparam("k2", type_=Integer))
+)
+_WAIT_FOR_PLAN = select(
+    func.pg_advisory_lock_shared(bindparam("k1", type_=Integer), bindparam("k2", type_=Integer))
+)
+_DONE_WAITING_FOR_PLAN = select(
+    func.pg_advisory_unlock_shared(bindparam("k1", type_=Integer), bindparam("k2", type_=Integer))
 )
 _P_PLAN = Precompiled(
     select(*_PLAN_COLUMNS).where(
@@ -1030,6 +1037,7 @@ class SqlStores:
         self.networks = NetworkCache(route_links)
         self._plan_lock_path = _plan_lock_path(engine)
         self._local_plan_lock = threading.Lock()
+        self._waits = _SharedWaits()
 
     @classmethod
     def connect(cls, url: str, *, route_links: int, write_slots: int = PG_POOL_SIZE) -> SqlStores:
@@ -1070,13 +1078,38 @@ class SqlStores:
     def wait_for_assigner(self) -> None:
         """:meth:`app.store.Stores.wait_for_assigner`: on PostgreSQL the shared kind of the
         assigners' advisory lock, taken on a reader connection (it waits for the assigner's
-        transaction to end) and given back at once."""
+        transaction to end) and given back at once; one thread of the process waits so, the
+        others who come meanwhile wait for it."""
         if self.dialect != "postgresql":
             return
+        params = {"b_key": ASSIGNMENTS_LOCK}
+        self._waits.wait(
+            "assigner", lambda: self._wait_shared(_WAIT_FOR_ASSIGNER, _DONE_WAITING, params)
+        )
+
+    def wait_for_plan_lock(self, network_id: int, horizon: int) -> None:
+        """:meth:`app.store.Stores.wait_for_plan_lock`: the lock of :meth:`plan_lock` in its
+        shared kind (a ``flock`` on SQLite), taken, waiting for the holder, and given back at
+        once; one thread of the process waits so, the others who come meanwhile wait for it."""
+        if self.dialect == "postgresql":
+            keys = _plan_lock_keys(network_id, horizon)
+            self._waits.wait(
+                ("plan", network_id, horizon),
+                lambda: self._wait_shared(_WAIT_FOR_PLAN, _DONE_WAITING_FOR_PLAN, keys),
+            )
+        elif self._plan_lock_path is not None:
+            path = self._plan_lock_path
+            self._waits.wait("plan", lambda: _wait_for_file_lock(path))
+        else:
+            with self._local_plan_lock:
+                pass
+
+    def _wait_shared(self, lock: Select[Any], unlock: Select[Any], params: dict[str, int]) -> None:
+        """Take a shared advisory lock on a reader connection, waiting, and give it back."""
         with self.reader.connect() as conn:
-            conn.execute(_WAIT_FOR_ASSIGNER, {"b_key": ASSIGNMENTS_LOCK})
+            conn.execute(lock, params)
             try:
-                conn.execute(_DONE_WAITING, {"b_key": ASSIGNMENTS_LOCK})
+                conn.execute(unlock, params)
             except DBAPIError:
                 # Closing the session gives the lock back as surely (not to the pool with it).
                 conn.invalidate()
@@ -1109,8 +1142,7 @@ class SqlStores:
 
     @contextmanager
     def _advisory_plan_lock(self, network_id: int, horizon: int) -> Iterator[bool]:
-        # Horizons beyond 32 bits wrap around: a collision only makes a waiter wait.
-        keys = {"k1": network_id, "k2": (horizon + 2**31) % 2**32 - 2**31}
+        keys = _plan_lock_keys(network_id, horizon)
         with self.reader.connect() as conn:
             held = bool(conn.execute(_TRY_PLAN_LOCK, keys).scalar_one())
             conn.commit()  # the lock is the session's: it outlives the transaction
@@ -1141,6 +1173,55 @@ def _plan_lock_path(engine: Engine) -> str | None:
     if url.query.get("mode") == "memory":
         return None
     return os.path.abspath(database) + "-plan.lock"
+
+
+def _plan_lock_keys(network_id: int, horizon: int) -> dict[str, int]:
+    """The plan lock's two 32-bit keys.  Horizons beyond 32 bits wrap around: a collision
+    only makes a waiter wait."""
+    return {"k1": network_id, "k2": (horizon + 2**31) % 2**32 - 2**31}
+
+
+class _SharedWaits:
+    """Waits for a lock that threads of one process share: the first thread to wait for a
+    key does the waiting (a database connection, a file); the threads that come while it
+    waits wait for it to finish, and then return with it.
+
+    A thread that rides along may return just after another worker took the lock again;
+    its caller finds that when it asks again, and waits again.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._waiting: dict[Hashable, threading.Event] = {}
+
+    def wait(self, key: Hashable, wait: Callable[[], None]) -> None:
+        """Run `wait` unless a thread is running it for `key`; then wait for that thread."""
+        with self._lock:
+            done = self._waiting.get(key)
+            if done is None:
+                done = self._waiting[key] = threading.Event()
+                leads = True
+            else:
+                leads = False
+        if not leads:
+            done.wait()
+            return
+        try:
+            wait()
+        finally:
+            with self._lock:
+                del self._waiting[key]
+            done.set()
+
+
+def _wait_for_file_lock(path: str) -> None:
+    """Wait until no open file holds an exclusive ``flock`` of `path` (:func:`_file_lock`):
+    take a shared one on a file of its own, waiting, and give it back."""
+    fd = os.open(path, os.O_RDONLY | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH)
+    finally:
+        os.close(fd)  # closing the file gives the lock back
 
 
 @contextmanager

@@ -491,3 +491,66 @@ def test_a_change_committed_while_the_fleet_is_assigned_leaves_it_stale(
     assert stores.revisions, "no assignment was made"
     assert state.assigned_revision == stores.revisions[0]
     assert state.fleet_revision == stores.revisions[0] + 1  # still stale
+
+
+def test_a_read_is_answered_by_assignments_made_since_it_asked(client: TestClient) -> None:
+    """A read needs the assignments to reflect the fleet as it was when it asked (`since`),
+    not as it is by the time it is answered: under a fleet that changes all the time, it waits
+    for one assigner at most, instead of for the fleet to stand still."""
+    node = client.get("/v1/network").json()["nodes"][3]["id"]
+    vid, auth = register(client)
+    _report(client, vid, auth, 1, node, 5.0)
+    assert client.get(f"/v1/vehicles/{vid}/assignment", headers=auth).status_code == 200
+    runtime = _runtime(client)
+    dispatcher = Dispatcher(runtime)
+    with runtime.stores.write() as store:
+        asked = store.state().fleet_revision
+        store.bump_fleet()  # changes after the read asked: it need not wait for them
+    assert dispatcher.fresh(since=asked) is not None
+    assert dispatcher.fresh() is None  # a read asking now does
+    assert dispatcher.try_refresh(since=asked) is not None
+    with runtime.stores.read() as store:
+        state = store.state()
+    assert state.assigned_revision == asked and state.fleet_revision == asked + 1  # not assigned
+    assert dispatcher.try_refresh(since=asked + 1) is not None
+    with runtime.stores.read() as store:
+        assert store.state().assigned_revision == asked + 1
+
+
+class _CountedReads:
+    """Stores whose read transactions are counted."""
+
+    def __init__(self, stores: Any) -> None:
+        self._stores, self.reads = stores, 0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stores, name)
+
+    def read(self) -> Any:
+        self.reads += 1
+        return self._stores.read()
+
+
+def test_a_plan_is_waited_for_on_its_lock_without_reading_it_again(client: TestClient) -> None:
+    """While another worker holds the plan's lock, a waiter blocks on the lock: one read of
+    the plan, however long the plan takes, and it returns once the lock is given back."""
+    runtime = _runtime(client)
+    with runtime.stores.write() as store:
+        network_id, _net = store.current_network()
+    stores = _CountedReads(runtime.stores)
+    ctx = SimpleNamespace(settings=runtime.settings, metrics=runtime.metrics, stores=stores)
+    returned = threading.Event()
+    with runtime.stores.plan_lock(network_id, 0) as held:
+        assert held
+        with runtime.stores.write() as store:
+            assert store.claim_plan(
+                network_id, 0, "chance_constrained", 0.9, by="elsewhere:1", now=time.time()
+            )
+        waiter = threading.Thread(
+            target=lambda: (Dispatcher(ctx).wait_for_plan(), returned.set())  # type: ignore[arg-type]
+        )
+        waiter.start()
+        assert not returned.wait(0.5), "the waiter did not wait for the plan's lock"
+    waiter.join(10.0)
+    assert returned.is_set()
+    assert stores.reads == 1, f"the plan was read {stores.reads} times while it was waited for"

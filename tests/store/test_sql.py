@@ -14,7 +14,7 @@ from app.main import create_app
 from app.observations.delta import count_node_windows
 from app.store import OrderRow
 from app.store.delta import Delta
-from app.store.sql import NODE_WINDOWS_LOCK
+from app.store.sql import NODE_WINDOWS_LOCK, SqlStores
 from tests.conftest import ADMIN, ViewerClient, make_settings, register
 
 N = 120
@@ -190,3 +190,57 @@ def _waiting_on(conn: Any, table: str) -> bool:
             {"q": f"%FROM {table}%"},
         ).scalar_one()
     )
+
+
+def test_a_plan_lock_is_waited_for_until_its_holder_gives_it_back(database_url: str) -> None:
+    """``wait_for_plan_lock`` returns at once when nobody holds the plan's lock, and otherwise
+    when the holder (another replica here) gives it back; threads of one process that wait
+    together wait on one connection (or file)."""
+    holder = SqlStores.connect(database_url, route_links=5)
+    waiter = SqlStores.connect(database_url, route_links=5)
+    try:
+        waiter.wait_for_plan_lock(1, 0)  # free: at once
+        done: list[float] = []
+        with holder.plan_lock(1, 0) as held:
+            assert held
+            threads = [
+                threading.Thread(
+                    target=lambda: (waiter.wait_for_plan_lock(1, 0), done.append(time.monotonic()))
+                )
+                for _ in range(4)
+            ]
+            for t in threads:
+                t.start()
+            time.sleep(0.3)
+            assert not done, "a waiter returned while the lock was held"
+            released = time.monotonic()
+        for t in threads:
+            t.join(10.0)
+        assert len(done) == 4 and min(done) >= released
+        with waiter.plan_lock(1, 0) as held:
+            assert held  # the waiters kept nothing
+    finally:
+        holder.dispose()
+        waiter.dispose()
+
+
+def test_threads_that_wait_together_share_one_wait() -> None:
+    from app.store.sql import _SharedWaits
+
+    waits, calls, gate = _SharedWaits(), [], threading.Event()
+
+    def slow() -> None:
+        calls.append(1)
+        gate.wait(10.0)
+
+    threads = [threading.Thread(target=waits.wait, args=("k", slow)) for _ in range(5)]
+    for t in threads:
+        t.start()
+    time.sleep(0.2)
+    gate.set()
+    for t in threads:
+        t.join(10.0)
+    assert not any(t.is_alive() for t in threads)
+    assert len(calls) == 1
+    waits.wait("k", lambda: calls.append(2))  # nobody waiting: its own wait
+    assert calls == [1, 2]
