@@ -35,6 +35,7 @@ page matching anything, and plan timings (``compute_ms``) masked.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shlex
@@ -182,17 +183,47 @@ def squeeze(text: str) -> str:
     return re.sub(r"\s+", " ", text).strip()
 
 
+# A JSON number with a fraction or an exponent, where squeezed JSON has a value.
+_FLOAT = re.compile(
+    r"(?<=[:\[,])-?[0-9]+(?:\.[0-9]+(?:[eE][+-]?[0-9]+)?|[eE][+-]?[0-9]+)(?=[,\]}])"
+)
+# Floats the page shows agree with the server's to this relative tolerance: the last bits of
+# a sum depend on the machine's vector instructions (numpy picks them at run time).
+_REL_TOL = 1e-9
+
+
 def matches(expected: str, actual: str) -> bool:
-    """Whether `actual` is what the page shows as `expected` (``...`` in it matching anything).
+    """Whether `actual` is what the page shows as `expected` (``...`` in it matching anything,
+    floats to a relative ``1e-9``).
 
     >>> matches('{"nodes": [{"id": "n00"}, ...]}', '{"nodes":[{"id":"n00"},{"id":"n01"}]}')
     True
     >>> matches('{"nodes": [{"id": "n00"}, ...]}', '{"nodes":[{"id":"n01"},{"id":"n00"}]}')
     False
+    >>> matches('{"x": -0.7536056525990418}', '{"x":-0.7536056525990396}')
+    True
+    >>> matches('{"x": 0.75}', '{"x":0.76}'), matches('{"x": 0.75}', '{"x":"0.75"}')
+    (False, False)
     """
-    parts = squeeze(expected).split("...")
-    pattern = ".*?".join(re.escape(p) for p in parts)
-    return re.fullmatch(pattern, squeeze(actual), re.DOTALL) is not None
+    pattern, shown = [], []
+    for i, part in enumerate(squeeze(expected).split("...")):
+        if i:
+            pattern.append(".*?")
+        at = 0
+        for number in _FLOAT.finditer(part):
+            pattern.append(re.escape(part[at : number.start()]))
+            pattern.append(r"(-?[0-9][0-9.eE+-]*)")
+            shown.append(float(number.group()))
+            at = number.end()
+        pattern.append(re.escape(part[at:]))
+    found = re.fullmatch("".join(pattern), squeeze(actual), re.DOTALL)
+    if found is None:
+        return False
+    try:
+        given = [float(g) for g in found.groups()]
+    except ValueError:
+        return False
+    return all(math.isclose(a, b, rel_tol=_REL_TOL) for a, b in zip(shown, given, strict=True))
 
 
 # -- running ------------------------------------------------------------------------------
