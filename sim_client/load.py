@@ -1,6 +1,7 @@
 """Load test: many simulated shuttles at once against running ``hailfleet serve`` replicas.
 
-Every shuttle is one asyncio task sharing one keep-alive :class:`httpx.AsyncClient`.  It
+Every shuttle is one asyncio task with a keep-alive connection of its own, on the tool's lean
+HTTP/1.1 client (:mod:`sim_client._http1`: the tool shares the machine it measures).  It
 registers, then at its own pace (exponential gaps, `rate_hz` batches and `fetch_rate_hz`
 assignment reads a second on average) reports what it saw driving the served network: the
 pedestrians who entered the link it just drove (Poisson, from a per-link rate drawn once per
@@ -16,11 +17,12 @@ Each shuttle waits for a response before its next request (a closed loop), so at
 still in flight are abandoned, not counted) or after `max_requests` requests, whichever comes
 first.
 
-A request that fails with a transport read error (:class:`httpx.ReadError`,
-:class:`httpx.RemoteProtocolError`: typically a keep-alive connection the server closed as the
-request went out) is sent once more on a fresh connection; the retry is counted and its
-latency is that of both attempts.  Retrying is safe: the service acknowledges a batch sent
-again with the same ``seq`` and body without counting it twice, and reads change nothing.
+A request that fails with a transport read error (:class:`~sim_client._http1.ReadError`,
+:class:`~sim_client._http1.RemoteProtocolError`: typically a keep-alive connection the server
+closed as the request went out) is sent once more on a fresh connection; the retry is
+counted and its latency is that of both attempts.  Retrying is safe: the service acknowledges
+a batch sent again with the same ``seq`` and body without counting it twice, and reads change
+nothing.
 
 The summary has, per operation, the count, errors, retries, p50 / p99 / max latency and the
 achieved rate against the offered one; errors by kind; the tool's own CPU time (so that a run
@@ -37,7 +39,6 @@ import json
 import math
 import os
 import random
-import sys
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -51,6 +52,15 @@ import numpy as np
 from app.engine import Network
 from app.engine._validation import integer, positive_float
 from app.vocabulary import VehicleState
+from sim_client._http1 import (
+    Connection,
+    ReadError,
+    RemoteProtocolError,
+    Response,
+    Target,
+    TransportError,
+    open_connection,
+)
 from sim_client.world._sensors import (
     Batch,
     Dropoff,
@@ -64,14 +74,6 @@ from sim_client.world._sensors import (
     status,
 )
 
-try:
-    import sniffio  # noqa: F401
-except ImportError:
-    # httpcore imports sniffio each time it sets up a lock (several times a request); when it
-    # is not installed, each failed import searches sys.path again (some 0.1 ms).  A None entry
-    # makes the import fail at once, as every user of sniffio expects when it is absent.
-    sys.modules["sniffio"] = None  # type: ignore[assignment]
-
 __all__ = ["LoadSummary", "OperationStats", "check_loopback", "run_load", "server_cpu_s"]
 
 Json = dict[str, Any]
@@ -83,7 +85,7 @@ _NODE_WAIT_S = 30.0
 _PICKUP_PROBABILITY = 0.05
 _NODE_OBSERVATION_PROBABILITY = 0.3
 
-_RETRIED = (httpx.ReadError, httpx.RemoteProtocolError)
+_RETRIED = (ReadError, RemoteProtocolError)
 # uvicorn closes a keep-alive connection after 5 s idle (its timeout_keep_alive).  A request
 # sent on a connection just as the server closes it fails with ReadError or RemoteProtocolError
 # (about 1 in 7,500 requests did with httpx's default expiry, also 5 s: a client that lags
@@ -475,39 +477,71 @@ class _Recorder:
         return out
 
 
-class _Pools(httpx.AsyncBaseTransport):
-    """`n` connection pools of one keep-alive connection each; a request goes to the pool
-    named by its ``"pool"`` extension.
+class _Clients:
+    """The tool's connections: `n` keep-alive slots, shuttle ``i`` on slot ``i % n``
+    (:mod:`sim_client._http1`); and fresh connections for retries, each closed after its one
+    request.
 
-    httpcore scans its whole pool on every request and response (a readability check per idle
-    connection): with one pool of 201 connections for 200 shuttles the tool spent 3.3 ms of
-    CPU a request, more than the server, against 1.1 ms with a pool each.
+    A slot holds one connection and sends one request at a time on it (shuttles that share a
+    slot queue for it).  A connection idle for ``_KEEPALIVE_EXPIRY_S`` is replaced before it
+    is used, as is one to another server than the request's.
     """
 
-    def __init__(self, n: int) -> None:
-        limits = httpx.Limits(
-            max_connections=1, max_keepalive_connections=1, keepalive_expiry=_KEEPALIVE_EXPIRY_S
-        )
-        context = httpx.create_ssl_context(trust_env=False)  # loaded once, not once a pool
-        self._pools = [
-            httpx.AsyncHTTPTransport(verify=context, limits=limits, trust_env=False)
-            for _ in range(n)
-        ]
+    def __init__(self, n: int, *, timeout: float) -> None:
+        self._timeout = timeout
+        self._connections: list[Connection | None] = [None] * n
+        self._authority: list[str] = [""] * n
+        self._used = [0.0] * n
+        self._locks = [asyncio.Lock() for _ in range(n)]
 
-    async def handle_async_request(self, request: httpx.Request) -> httpx.Response:
-        pool = self._pools[cast(int, request.extensions.get("pool", 0))]
-        return await pool.handle_async_request(request)
+    async def request(
+        self, slot: int, method: str, target: Target, headers: bytes, body: bytes | None
+    ) -> Response:
+        """One request on the connection of `slot` (opened if it has none it can use)."""
+        async with self._locks[slot]:
+            loop = asyncio.get_running_loop()
+            conn = self._connections[slot]
+            if (
+                conn is None
+                or not conn.reusable
+                or self._authority[slot] != target.authority
+                or loop.time() - self._used[slot] > _KEEPALIVE_EXPIRY_S
+            ):
+                if conn is not None:
+                    conn.close()
+                self._connections[slot] = None
+                conn = await open_connection(target, timeout=self._timeout)
+                self._connections[slot], self._authority[slot] = conn, target.authority
+            try:
+                return await conn.request(
+                    method, target, headers=headers, body=body, timeout=self._timeout
+                )
+            finally:
+                self._used[slot] = loop.time()
 
-    async def aclose(self) -> None:
-        await asyncio.gather(*(pool.aclose() for pool in self._pools))
+    async def fresh(
+        self, method: str, target: Target, headers: bytes, body: bytes | None
+    ) -> Response:
+        """One request on a new connection, closed afterwards."""
+        conn = await open_connection(target, timeout=self._timeout)
+        try:
+            return await conn.request(
+                method, target, headers=headers, body=body, timeout=self._timeout
+            )
+        finally:
+            conn.close()
+
+    def close(self) -> None:
+        """Close every connection."""
+        for conn in self._connections:
+            if conn is not None:
+                conn.close()
+        self._connections = [None] * len(self._connections)
 
 
-@dataclass(frozen=True)
-class _Clients:
-    """The shared keep-alive client, and the one for retries (a fresh connection each)."""
-
-    pooled: httpx.AsyncClient
-    fresh: httpx.AsyncClient
+def _bearer(token: str) -> bytes:
+    """The header line that carries `token`."""
+    return f"Authorization: Bearer {token}\r\n".encode()
 
 
 async def _call(
@@ -515,27 +549,26 @@ async def _call(
     rec: _Recorder,
     op: str,
     method: str,
-    url: httpx.URL,
+    target: Target,
     *,
-    headers: dict[str, str],
-    pool: dict[str, int],
+    headers: bytes,
+    slot: int,
     body: Json | None = None,
     parse: bool = True,
 ) -> Any:
-    """One request on the connection of `pool`, timed; its JSON (True if not `parse`) on
+    """One request on the connection of `slot`, timed; its JSON (True if not `parse`) on
     success, None otherwise."""
     rec.take()
+    payload = None if body is None else json.dumps(body).encode()
     start = time.perf_counter()
     try:
         try:
-            response = await clients.pooled.request(
-                method, url, headers=headers, json=body, extensions=pool
-            )
+            response = await clients.request(slot, method, target, headers, payload)
         except _RETRIED:
             # A registration sent twice may register an extra vehicle, which no shuttle uses.
             rec.op_retries[op] += 1
-            response = await clients.fresh.request(method, url, headers=headers, json=body)
-    except httpx.HTTPError as exc:
+            response = await clients.fresh(method, target, headers, payload)
+    except TransportError as exc:
         rec.seconds[op].append(time.perf_counter() - start)
         rec.fail(op, type(exc).__name__)
         return None
@@ -666,13 +699,13 @@ class _Shuttle:
 async def _drive(
     index: int,
     base: str,
-    pool: dict[str, int],
+    slot: int,
     clients: _Clients,
     rec: _Recorder,
     world: _World,
     r: random.Random,
     *,
-    admin: dict[str, str],
+    admin: bytes,
     rate_hz: float,
     fetch_rate_hz: float,
 ) -> bool:
@@ -683,9 +716,9 @@ async def _drive(
             rec,
             "register",
             "POST",
-            httpx.URL(f"{base}/v1/vehicles"),
+            Target.of(f"{base}/v1/vehicles"),
             headers=admin,
-            pool=pool,
+            slot=slot,
             body={"name": f"load-{index}"},
         )
         if created is None:
@@ -693,9 +726,9 @@ async def _drive(
         rec.registered += 1
         rec.driving_since.append(time.perf_counter())
         vid = created["id"]
-        auth = {"Authorization": f"Bearer {created['token']}"}
-        report_url = httpx.URL(f"{base}/v1/vehicles/{vid}/observations")
-        assignment_url = httpx.URL(f"{base}/v1/vehicles/{vid}/assignment")
+        auth = _bearer(created["token"])
+        report_url = Target.of(f"{base}/v1/vehicles/{vid}/observations")
+        assignment_url = Target.of(f"{base}/v1/vehicles/{vid}/assignment")
         shuttle = _Shuttle(
             world, r, node=r.randrange(len(world.node_ids)), clock=r.uniform(0.0, 60.0)
         )
@@ -716,14 +749,14 @@ async def _drive(
                     "POST",
                     report_url,
                     headers=auth,
-                    pool=pool,
+                    slot=slot,
                     body=cast(Json, shuttle.next_batch()),
                     parse=False,
                 )
                 next_report = max(next_report, loop.time()) + r.expovariate(rate_hz)
             else:
                 order = await _call(
-                    clients, rec, "assignment", "GET", assignment_url, headers=auth, pool=pool
+                    clients, rec, "assignment", "GET", assignment_url, headers=auth, slot=slot
                 )
                 shuttle.follow(order)
                 next_fetch = max(next_fetch, loop.time()) + r.expovariate(fetch_rate_hz)
@@ -774,68 +807,64 @@ async def _load(
     server_pids: tuple[int, ...],
 ) -> LoadSummary:
     rec = _Recorder(max_requests)
-    admin = {"Authorization": f"Bearer {admin_token}"}
-    fresh_limits = httpx.Limits(max_connections=connections, max_keepalive_connections=0)
+    admin = _bearer(admin_token)
     server0 = server_cpu_s(server_pids) if server_pids else None
     cpu0 = time.process_time()
     started = time.perf_counter()
     deadline = started + duration_s
     tasks: list[asyncio.Task[bool]] = []
-    async with (
-        httpx.AsyncClient(timeout=timeout, transport=_Pools(connections)) as pooled,
-        httpx.AsyncClient(timeout=timeout, limits=fresh_limits, trust_env=False) as fresh,
-    ):
-        clients = _Clients(pooled, fresh)
+    clients = _Clients(connections, timeout=timeout)
+    try:
         try:
-            try:
-                net = await asyncio.wait_for(
-                    _call(
+            net = await asyncio.wait_for(
+                _call(
+                    clients,
+                    rec,
+                    "network",
+                    "GET",
+                    Target.of(f"{urls[0]}/v1/network"),
+                    headers=admin,
+                    slot=vehicles % connections,
+                ),
+                duration_s,
+            )
+        except (_Exhausted, TimeoutError):
+            net = None
+        if net is None:
+            stopped_by = "error"
+        else:
+            world = _World.from_network(net, rng)
+            # A full collection would walk the start-up heap (numpy, scipy, the engine:
+            # some 100,000 objects), stalling every shuttle for up to 0.2 s.
+            gc.freeze()
+            tasks = [
+                asyncio.create_task(
+                    _drive(
+                        i,
+                        urls[i % len(urls)],
+                        i % connections,
                         clients,
                         rec,
-                        "network",
-                        "GET",
-                        httpx.URL(f"{urls[0]}/v1/network"),
-                        headers=admin,
-                        pool={"pool": vehicles % connections},
-                    ),
-                    duration_s,
-                )
-            except (_Exhausted, TimeoutError):
-                net = None
-            if net is None:
-                stopped_by = "error"
-            else:
-                world = _World.from_network(net, rng)
-                # A full collection would walk the start-up heap (numpy, scipy, the engine:
-                # some 100,000 objects), stalling every shuttle for up to 0.2 s.
-                gc.freeze()
-                tasks = [
-                    asyncio.create_task(
-                        _drive(
-                            i,
-                            urls[i % len(urls)],
-                            {"pool": i % connections},
-                            clients,
-                            rec,
-                            world,
-                            random.Random(int(child.integers(2**63))),
-                            admin=admin,
-                            rate_hz=rate_hz,
-                            fetch_rate_hz=fetch_rate_hz,
-                        )
+                        world,
+                        random.Random(int(child.integers(2**63))),
+                        admin=admin,
+                        rate_hz=rate_hz,
+                        fetch_rate_hz=fetch_rate_hz,
                     )
-                    for i, child in enumerate(rng.spawn(vehicles))
-                ]
-                stopped_by = await _wait_for_stop(tasks, rec, deadline)
-            stopped = time.perf_counter()
-            cpu1 = time.process_time()
-            try:
-                server1 = server_cpu_s(server_pids) if server_pids else None
-            except ValueError:  # a server exited during the run: its time is unknown
-                server1 = None
-        finally:
-            await _cancel(tasks)
-            gc.unfreeze()
+                )
+                for i, child in enumerate(rng.spawn(vehicles))
+            ]
+            stopped_by = await _wait_for_stop(tasks, rec, deadline)
+        stopped = time.perf_counter()
+        cpu1 = time.process_time()
+        try:
+            server1 = server_cpu_s(server_pids) if server_pids else None
+        except ValueError:  # a server exited during the run: its time is unknown
+            server1 = None
+    finally:
+        await _cancel(tasks)
+        clients.close()
+        gc.unfreeze()
     elapsed = stopped - started
     requests = rec.requests()
     driving = [stopped - t for t in rec.driving_since]
