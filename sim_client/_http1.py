@@ -267,7 +267,7 @@ def _dechunk(buf: bytearray, start: int) -> tuple[bytes, int] | None:
     """A chunked body from `start` and the bytes it used, once it is whole (None before).
 
     >>> _dechunk(bytearray(b"3\\r\\nabc\\r\\n0\\r\\n\\r\\n"), 0)
-    (b'abc', 15)
+    (b'abc', 13)
     >>> _dechunk(bytearray(b"3\\r\\nab"), 0) is None
     True
     """
