@@ -260,12 +260,12 @@ async def vehicle_assignment(
             if runtime.refusal(token, "vehicle", vehicle_id, lookup=lookup) is not None:
                 return None
             found = dispatcher.assignment_if_current(store, view, vehicle_id)
-            return view.state.fleet_revision if found is None else found
+            return view.changed_revision if found is None else found
 
     found = await run_in_threadpool(quick)
     if isinstance(found, AssignmentPublic):
         return found
-    seen = found  # the fleet as the read found it, which the answer must reflect
+    seen = found  # the vehicle's last change, which the answer must reflect
     await run_in_threadpool(_check, runtime, token, "vehicle", vehicle_id)
     current = await up_to_date(runtime, assign=True, since=seen)
 

@@ -21,7 +21,7 @@ from app.models import Base, ServiceState
 from tests.conftest import PG_ENV, ViewerClient, make_settings, register, scratch_postgres
 
 TABLES = set(Base.metadata.tables)
-HEAD = "0007"
+HEAD = "0008"
 
 
 @pytest.fixture(params=["sqlite", "postgres"])

@@ -729,11 +729,13 @@ class Dispatcher:
         long way, :meth:`refresh` then :meth:`assignment`).
 
         It is what :meth:`fresh` and :meth:`assignment` together answer, decided on one
-        snapshot: the assignments were made for the fleet's revision and the clock's horizon,
-        and that horizon's plan is done and stands for the placed fleet.
+        snapshot: the assignments were made for the clock's horizon, after the vehicle's own
+        last change that can change them (``view.changed_revision``: other vehicles' changes
+        since are assigned by the next read that needs them), and that horizon's plan is done
+        and stands for the placed fleet.
         """
         horizon = self._horizon_at(view.state.clock)
-        if _stale(view.state, horizon):
+        if _stale(view.state, horizon, view.changed_revision):
             return None
         if view.plan_status != "done" or view.plan_vehicles is None:
             return None

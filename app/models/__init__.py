@@ -134,6 +134,9 @@ class Vehicle(Base):
     # passes its last node earlier is really done.
     last_link: Mapped[int | None] = mapped_column(Integer, nullable=True)
     revision: Mapped[int] = mapped_column(BigInteger, default=0)
+    # The fleet revision its last report that could change assignments made (its reads need
+    # assignments made since: service_state.assigned_revision at least this).
+    changed_revision: Mapped[int] = mapped_column(BigInteger, default=0)
 
 
 class Batch(Base):

@@ -124,7 +124,8 @@ class AssignmentView:
 
     ``plan_status`` and ``plan_vehicles`` are those of the plan of the current network for
     ``state.assigned_horizon`` (None: no such plan); ``placed`` counts the vehicles with a
-    position.
+    position; ``changed_revision`` is the fleet revision of the vehicle's last change that can
+    change assignments (:meth:`Store.advance`; 0 if none, or no such vehicle).
     """
 
     state: StateRow
@@ -134,6 +135,7 @@ class AssignmentView:
     plan_status: PlanStatus | None
     plan_vehicles: int | None
     placed: int
+    changed_revision: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -269,7 +271,9 @@ class Store(Protocol):
         clock becomes the largest of itself, `clock_start` and the second-largest L_v among
         the vehicles that reported (a quorum of two: one shuttle cannot drag it); while only
         one vehicle has reported, its L_v if it is the only registered vehicle.  It never
-        goes back.  Returns the clock.
+        goes back.  With `fleet_changed` the fleet revision moves on too, and the vehicle's
+        ``changed_revision`` becomes the new one (its reads then need assignments made since).
+        Returns the clock.
         """
         ...
 

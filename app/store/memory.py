@@ -78,6 +78,7 @@ class _Tables:
     decay: Counter[tuple[str, int, int]] = field(default_factory=Counter)
     hails: Counter[tuple[int, int]] = field(default_factory=Counter)
     vehicles: dict[str, VehicleRow] = field(default_factory=dict)
+    changed: dict[str, int] = field(default_factory=dict)
     names: dict[str, str] = field(default_factory=dict)
     token_hashes: dict[str, str] = field(default_factory=dict)
     positions: dict[str, tuple[float, float]] = field(default_factory=dict)
@@ -153,6 +154,7 @@ class MemoryStore:
             plan_status=None if plan is None else plan.status,
             plan_vehicles=None if plan is None else plan.n_vehicles,
             placed=self.placed_count(),
+            changed_revision=t.changed.get(vehicle_id, 0),
         )
 
     def ingest_view(self, vehicle_id: str) -> IngestView:
@@ -276,6 +278,9 @@ class MemoryStore:
         t.started = True
         t.revision += 1
         t.fleet_revision += int(fleet_changed)
+        if fleet_changed:
+            self._keep(t.changed, vehicle_id)
+            t.changed[vehicle_id] = t.fleet_revision
         return t.clock
 
     def stats(self, network_id: int, net: Network) -> Stats:

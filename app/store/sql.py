@@ -141,6 +141,16 @@ def _advance(greatest: Any) -> Any:
 
 # SQLite's many-argument max() is the scalar one.
 _ADVANCE = Precompiled({"sqlite": _advance(func.max), "postgresql": _advance(func.greatest)})
+# After _ADVANCE, in its transaction (which holds the state row): the revision it made.
+_MARK_CHANGED = Precompiled(
+    update(Vehicle)
+    .where(Vehicle.id == bindparam("b_vehicle", type_=String))
+    .values(
+        changed_revision=select(ServiceState.fleet_revision)
+        .where(ServiceState.id == 1)
+        .scalar_subquery()
+    )
+)
 _ORDER_VALUES = {
     "horizon": bindparam("b_horizon", type_=BigInteger),
     "kind": bindparam("b_kind", type_=String),
@@ -411,6 +421,7 @@ _P_VIEW = Precompiled(
         _VIEW_PLAN.with_only_columns(PlanRecord.status).scalar_subquery(),
         _VIEW_PLAN.with_only_columns(PlanRecord.n_vehicles).scalar_subquery(),
         _PLACED.scalar_subquery(),
+        select(Vehicle.changed_revision).where(Vehicle.id == bindparam("b_id")).scalar_subquery(),
         *_ORDER_COLUMNS,
     )
     .select_from(
@@ -577,7 +588,7 @@ class SqlStore:
 
     def assignment_view(self, vehicle_id: str) -> AssignmentView:
         row = _P_VIEW.execute(self._conn, {"b_id": vehicle_id}).one()
-        order = None if row[11] is None else _order(row[11:])
+        order = None if row[12] is None else _order(row[12:])
         return AssignmentView(
             state=StateRow(float(row[0]), bool(row[1]), row[2], row[3], row[4], row[5]),
             network_id=int(row[6]),
@@ -586,6 +597,7 @@ class SqlStore:
             plan_status=row[8],
             plan_vehicles=row[9],
             placed=int(row[10]),
+            changed_revision=int(row[11] or 0),
         )
 
     def ingest_view(self, vehicle_id: str) -> IngestView:
@@ -746,7 +758,10 @@ class SqlStore:
             "b_start": clock_start,
             "b_fleet": 1 if fleet_changed else 0,
         }
-        return float(_ADVANCE.execute(self._conn, params).scalar_one())
+        clock = float(_ADVANCE.execute(self._conn, params).scalar_one())
+        if fleet_changed:
+            _MARK_CHANGED.execute(self._conn, {"b_vehicle": vehicle_id})
+        return clock
 
     def stats(self, network_id: int, net: Network) -> Stats:
         ped = np.zeros(net.n_links)

@@ -554,3 +554,37 @@ def test_a_plan_is_waited_for_on_its_lock_without_reading_it_again(client: TestC
     waiter.join(10.0)
     assert returned.is_set()
     assert stores.reads == 1, f"the plan was read {stores.reads} times while it was waited for"
+
+
+def test_a_vehicle_that_did_not_change_reads_its_order_without_a_reassignment(
+    client: TestClient,
+) -> None:
+    """A read needs the assignments made since the vehicle's own last change: another
+    vehicle's change leaves it answered from the stored orders (one snapshot, no assignment),
+    while the changed vehicle's own read has the fleet assigned again."""
+    runtime = _runtime(client)
+    nodes = [n["id"] for n in client.get("/v1/network").json()["nodes"]]
+    a, auth_a = register(client, "a")
+    b, auth_b = register(client, "b")
+    _report(client, a, auth_a, 1, nodes[0], 5.0)
+    _report(client, b, auth_b, 1, nodes[5], 6.0)
+    for vid, auth in ((a, auth_a), (b, auth_b)):
+        assert client.get(f"/v1/vehicles/{vid}/assignment", headers=auth).status_code == 200
+    with runtime.stores.read() as store:
+        before = store.state()
+    assert before.assigned_revision == before.fleet_revision
+    status = {"node": nodes[0], "state": "serving", "time": 7.0}
+    body = {"seq": 2, "event_time": 7.0, "status": status}
+    r = client.post(f"/v1/vehicles/{a}/observations", json=body, headers=auth_a)
+    assert r.status_code == 200, r.text
+    order_b = client.get(f"/v1/vehicles/{b}/assignment", headers=auth_b)
+    assert order_b.status_code == 200
+    with runtime.stores.read() as store:
+        after_b = store.state()
+    assert after_b.fleet_revision == before.fleet_revision + 1
+    assert after_b.assigned_revision == before.assigned_revision  # b's read assigned nothing
+    order_a = client.get(f"/v1/vehicles/{a}/assignment", headers=auth_a)
+    assert order_a.status_code == 200 and order_a.json()["kind"] == "serve"
+    with runtime.stores.read() as store:
+        after_a = store.state()
+    assert after_a.assigned_revision == after_a.fleet_revision  # a's read had it assigned

@@ -111,7 +111,7 @@ def test_replicas_started_at_the_same_instant_all_come_up_with_one_network(
     with engine.connect() as conn:
         versions = conn.execute(text("SELECT version_num FROM alembic_version")).scalars().all()
     engine.dispose()
-    assert versions == ["0007"]
+    assert versions == ["0008"]
 
 
 def _metric(srv: Server, name: str) -> float:
