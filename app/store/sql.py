@@ -139,9 +139,25 @@ def _advance(greatest: Any) -> Any:
     )
 
 
+def _advance_and_mark() -> Select[Any]:
+    """On PostgreSQL, :func:`_advance` and, with ``b_fleet`` 1, the vehicle's
+    ``changed_revision`` set to the fleet revision it made: one statement (data-modifying
+    CTEs), so the state row, which the advance holds until COMMIT, waits for no round trip
+    in between."""
+    advanced = _advance(func.greatest).returning(ServiceState.fleet_revision).cte("advanced")
+    marked = (
+        update(Vehicle)
+        .where(Vehicle.id == bindparam("b_vehicle", type_=String), bindparam("b_fleet") == 1)
+        .values(changed_revision=select(advanced.c.fleet_revision).scalar_subquery())
+        .returning(Vehicle.id)
+        .cte("marked")
+    )
+    return select(advanced.c.clock).add_cte(marked)
+
+
 # SQLite's many-argument max() is the scalar one.
-_ADVANCE = Precompiled({"sqlite": _advance(func.max), "postgresql": _advance(func.greatest)})
-# After _ADVANCE, in its transaction (which holds the state row): the revision it made.
+_ADVANCE = Precompiled({"sqlite": _advance(func.max), "postgresql": _advance_and_mark()})
+# After _ADVANCE on SQLite, in its transaction (the only writer): the revision it made.
 _MARK_CHANGED = Precompiled(
     update(Vehicle)
     .where(Vehicle.id == bindparam("b_vehicle", type_=String))
@@ -759,7 +775,7 @@ class SqlStore:
             "b_fleet": 1 if fleet_changed else 0,
         }
         clock = float(_ADVANCE.execute(self._conn, params).scalar_one())
-        if fleet_changed:
+        if fleet_changed and self._dialect() != "postgresql":
             _MARK_CHANGED.execute(self._conn, {"b_vehicle": vehicle_id})
         return clock
 

@@ -121,7 +121,11 @@ def test_a_position_report_is_six_statements(
         "UPDATE link_stats",
         "SELECT assignments vehicles",
         "UPDATE vehicles",
-        "UPDATE service_state vehicles",
+        # The clock and revisions; on PostgreSQL with the vehicle's changed_revision in the
+        # same statement (a CTE), set when the report can change assignments.
+        "WITH advanced service_state vehicles"
+        if stores.dialect == "postgresql"
+        else "UPDATE service_state vehicles",
     ]
     if time.monotonic() - idle_since < IDLE_PING_S:  # else it idled long enough for a ping
         assert pings == []
