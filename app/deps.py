@@ -33,7 +33,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.auth import Access
 from app.dispatching.schemas import AssignmentPublic
-from app.dispatching.service import Current, Dispatcher
+from app.dispatching.service import Current, Dispatcher, vehicle_since
 from app.runtime import Runtime
 from app.store import AssignmentView, IngestView, Store
 
@@ -171,11 +171,12 @@ async def up_to_date(
 
     While another worker (a request, a replica) computes the horizon's plan, ``try_refresh``
     returns None and the plan is waited for (:meth:`Dispatcher.wait_for_plan`) *without* a
-    turn: waiting only reads, and on SQLite, whose gate has one slot, every batch of the
-    process would otherwise queue behind this read for as long as the plan takes (or, before
-    a dead claimer is found gone, longer).  The turn is taken again, queueing like any
-    request, to write the assignments or compute the plan.  A caller that `held` a turn
-    already keeps it throughout, and waits under it; `bounded` as for
+    turn: waiting writes nothing (it blocks on the plan's or the assigners' lock, on
+    PostgreSQL holding a reader connection), and on SQLite, whose gate has one slot, every
+    batch of the process would otherwise queue behind this read for as long as the plan
+    takes (or, before a dead claimer is found gone, longer).  The turn is taken again,
+    queueing like any request, to write the assignments or compute the plan.  A caller that
+    `held` a turn already keeps it throughout, and waits under it; `bounded` as for
     :meth:`app.write_gate.WriteGate.turn` (streams wait without a bound).
 
     The assignments must reflect the fleet revision `since` (:meth:`Dispatcher.try_refresh`;
@@ -260,7 +261,7 @@ async def vehicle_assignment(
             if runtime.refusal(token, "vehicle", vehicle_id, lookup=lookup) is not None:
                 return None
             found = dispatcher.assignment_if_current(store, view, vehicle_id)
-            return view.changed_revision if found is None else found
+            return vehicle_since(view) if found is None else found
 
     found = await run_in_threadpool(quick)
     if isinstance(found, AssignmentPublic):

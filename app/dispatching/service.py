@@ -15,8 +15,8 @@ transaction.
 The worker that claims holds the plan's lock (:meth:`app.store.Stores.plan_lock`) from before
 the claim until the plan is done or given up, and the lock dies with it: a plan left
 "computing" whose lock is free was claimed by a worker that died, and is taken over at once.
-Workers that find the lock held wait for the plan, reading only
-(:meth:`Dispatcher.wait_for_plan`).
+Workers that find the lock held wait for the plan, blocked on the lock's shared kind and
+writing nothing (:meth:`Dispatcher.wait_for_plan`).
 """
 
 from __future__ import annotations
@@ -95,6 +95,7 @@ __all__ = [
     "planner_prior",
     "prior_of",
     "replan_due",
+    "vehicle_since",
 ]
 
 log = logging.getLogger("hailfleet")
@@ -688,8 +689,9 @@ class Dispatcher:
             With `assign`: the fleet revision the assignments must reflect at least, the one
             the caller saw before it asked (default: the fleet's revision when it is read
             here).  Changes made since then may or may not be reflected: under a fleet that
-            changes all the time, a reader then waits for one assigner at most, the first to
-            have read the fleet after `since`, not for the fleet to stand still.
+            changes all the time, a reader then waits for the assigner at work and at most
+            one more (the first to read the fleet after `since`), not for the fleet to
+            stand still.
 
         Returns
         -------
@@ -735,7 +737,7 @@ class Dispatcher:
         and stands for the placed fleet.
         """
         horizon = self._horizon_at(view.state.clock)
-        if _stale(view.state, horizon, view.changed_revision):
+        if _stale(view.state, horizon, vehicle_since(view)):
             return None
         if view.plan_status != "done" or view.plan_vehicles is None:
             return None
@@ -877,6 +879,15 @@ class Dispatcher:
             evidence_age_s=_age(store.state().clock, evidence_times(net, stats)[n]),
             half_life_s=self.ctx.settings.half_life_s,
         )
+
+
+def vehicle_since(view: AssignmentView) -> int:
+    """The fleet revision a vehicle's assignment read needs the assignments made since: its
+    own last change that can change them, or the last opening of a waiting slot (which can
+    give any vehicle a new order), whichever is later.  Other changes since are assigned by
+    the next read that needs them: the changed vehicle's own, or a fleet-wide one.
+    """
+    return max(view.changed_revision, view.state.vacated_revision)
 
 
 def _stale(state: StateRow, horizon: int, since: int | None = None) -> bool:

@@ -16,7 +16,7 @@ from app.settings import Settings
 from app.store import Context, IngestView, OrderRow, Store, VehicleRow
 from app.store.delta import Delta
 
-__all__ = ["canonical_text", "fleet_changed", "ingest"]
+__all__ = ["canonical_text", "fleet_changed", "ingest", "slot_vacated"]
 
 
 def canonical_text(batch: BatchCreate) -> str:
@@ -111,9 +111,13 @@ def ingest(
         nodes = sorted({w[0] for w in delta.node_windows} | delta.node_customers.keys())
         count_node_windows(delta, store.node_watermarks(network_id, nodes), forgetting)
     store.add_stats(network_id, delta)
-    changed = _apply_state(store, vehicle_id, delta, net.link_destination)
+    changed, vacated = _apply_state(store, vehicle_id, delta, net.link_destination)
     clock = store.advance(
-        vehicle_id, batch.event_time, fleet_changed=changed, clock_start=settings.clock_start_s
+        vehicle_id,
+        batch.event_time,
+        fleet_changed=changed,
+        slot_vacated=vacated,
+        clock_start=settings.clock_start_s,
     )
     return BatchAck(seq=batch.seq, duplicate=False, observations=delta.observations, clock=clock)
 
@@ -196,25 +200,36 @@ def _last_link(
 
 def _apply_state(
     store: Store, vehicle_id: str, delta: Delta, link_destination: npt.NDArray[np.intp]
-) -> bool:
+) -> tuple[bool, bool]:
     """Move the vehicle to its latest reported state, unless it already has a later one.
 
-    Returns whether the fleet changed in a way that can change assignments.  The row is read
-    for update, so concurrent batches of one vehicle can neither lose a revision nor move it
-    back to an older state.
+    Returns whether the fleet changed in a way that can change assignments, and whether the
+    change opened a waiting slot (:func:`slot_vacated`).  The row is read for update, so
+    concurrent batches of one vehicle can neither lose a revision nor move it back to an
+    older state.
     """
     if delta.state is None:
-        return False
+        return False, False
     time, _order, node, new_state, x, y = delta.state
     found = store.vehicle_and_order(vehicle_id)
     assert found is not None, "the vehicle was authenticated"
     old, order = found
     if old.state_time is not None and old.state_time > time:
-        return False
+        return False, False
     new = VehicleRow(
         vehicle_id, new_state, node, time, _last_link(delta, node, old, link_destination)
     )
     store.move_vehicle(
         vehicle_id, state=new_state, node_index=node, time=time, x=x, y=y, last_link=new.last_link
     )
-    return fleet_changed(old, new, order, link_destination)
+    return fleet_changed(old, new, order, link_destination), slot_vacated(new, order)
+
+
+def slot_vacated(new: VehicleRow, order: OrderRow | None) -> bool:
+    """Whether a vehicle that held a waiting slot (its order) has left the free fleet: the
+    slot is open, and another vehicle's order can change without any change of its own.
+
+    Every read then needs a reassignment made since (``vacated_revision``); the fleet's other
+    changes (a vehicle placed, freed, done with its route) change that vehicle's own order.
+    """
+    return order is not None and order.kind == "wait" and new.state != "free"

@@ -560,23 +560,32 @@ def test_a_vehicle_that_did_not_change_reads_its_order_without_a_reassignment(
     client: TestClient,
 ) -> None:
     """A read needs the assignments made since the vehicle's own last change: another
-    vehicle's change leaves it answered from the stored orders (one snapshot, no assignment),
-    while the changed vehicle's own read has the fleet assigned again."""
+    vehicle's change (one that opens no waiting slot: a drop-off here) leaves it answered from
+    the stored orders (one snapshot, no assignment), while the changed vehicle's own read has
+    the fleet assigned again."""
     runtime = _runtime(client)
     nodes = [n["id"] for n in client.get("/v1/network").json()["nodes"]]
     a, auth_a = register(client, "a")
     b, auth_b = register(client, "b")
     _report(client, a, auth_a, 1, nodes[0], 5.0)
     _report(client, b, auth_b, 1, nodes[5], 6.0)
+
+    def report_a(seq: int, state: str, t: float) -> None:
+        body = {
+            "seq": seq,
+            "event_time": t,
+            "status": {"node": nodes[0], "state": state, "time": t},
+        }
+        r = client.post(f"/v1/vehicles/{a}/observations", json=body, headers=auth_a)
+        assert r.status_code == 200, r.text
+
+    report_a(2, "serving", 6.5)  # picks up a customer (it may leave a slot)
     for vid, auth in ((a, auth_a), (b, auth_b)):
         assert client.get(f"/v1/vehicles/{vid}/assignment", headers=auth).status_code == 200
     with runtime.stores.read() as store:
         before = store.state()
     assert before.assigned_revision == before.fleet_revision
-    status = {"node": nodes[0], "state": "serving", "time": 7.0}
-    body = {"seq": 2, "event_time": 7.0, "status": status}
-    r = client.post(f"/v1/vehicles/{a}/observations", json=body, headers=auth_a)
-    assert r.status_code == 200, r.text
+    report_a(3, "free", 7.0)  # drops the customer off: a change of a's own order only
     order_b = client.get(f"/v1/vehicles/{b}/assignment", headers=auth_b)
     assert order_b.status_code == 200
     with runtime.stores.read() as store:
@@ -584,7 +593,62 @@ def test_a_vehicle_that_did_not_change_reads_its_order_without_a_reassignment(
     assert after_b.fleet_revision == before.fleet_revision + 1
     assert after_b.assigned_revision == before.assigned_revision  # b's read assigned nothing
     order_a = client.get(f"/v1/vehicles/{a}/assignment", headers=auth_a)
-    assert order_a.status_code == 200 and order_a.json()["kind"] == "serve"
+    assert order_a.status_code == 200 and order_a.json()["kind"] != "serve"
     with runtime.stores.read() as store:
         after_a = store.state()
     assert after_a.assigned_revision == after_a.fleet_revision  # a's read had it assigned
+
+
+def test_a_slot_left_by_a_waiting_vehicle_is_given_again_by_the_next_read(
+    client: TestClient,
+) -> None:
+    """A vehicle that held a waiting slot and leaves the free fleet opens the slot, which can
+    change another vehicle's order with no change of its own: the next read of any vehicle
+    has the fleet assigned again, and the slot goes to a free vehicle."""
+    runtime = _runtime(client)
+    nodes = [n["id"] for n in client.get("/v1/network").json()["nodes"]]
+    vehicles = [register(client, name) for name in ("a", "b", "c")]
+    for i, ((vid, auth), k) in enumerate(zip(vehicles, (0, 1, 8), strict=True)):
+        _report(client, vid, auth, 1, nodes[k], 5.0 + i)
+    Dispatcher(runtime).refresh()
+    with runtime.stores.write() as store:  # a plan that wants one vehicle waiting, at a's node
+        network_id, net = store.current_network()
+        horizon = Dispatcher(runtime).current_horizon(store)
+        plan = store.plan(network_id, horizon)
+        assert plan is not None
+        want = [0] * net.n_nodes
+        want[net.node_index(nodes[0])] = 1
+        store.finish_plan(
+            network_id,
+            horizon,
+            vehicles=tuple(want),
+            objective=0.0,
+            expected=(1.0,) * net.n_nodes,
+            compute_ms=0.0,
+            n_vehicles=plan.n_vehicles,
+        )
+        store.bump_fleet()
+    Dispatcher(runtime).refresh()
+
+    def order(i: int) -> dict[str, Any]:
+        vid, auth = vehicles[i]
+        r = client.get(f"/v1/vehicles/{vid}/assignment", headers=auth)
+        assert r.status_code == 200, r.text
+        return dict(r.json())
+
+    assert (order(0)["kind"], order(0)["node"]) == ("wait", nodes[0])
+    assert order(1)["kind"] != "wait" and order(2)["kind"] != "wait"
+    a, auth_a = vehicles[0]
+    status = {"node": nodes[0], "state": "serving", "time": 9.0}
+    r = client.post(
+        f"/v1/vehicles/{a}/observations",
+        json={"seq": 2, "event_time": 9.0, "status": status},
+        headers=auth_a,
+    )
+    assert r.status_code == 200, r.text
+    # a, serving, does not ask; b and c do.
+    b, c = order(1), order(2)
+    assert "wait" in (b["kind"], c["kind"]), (b, c)
+    with runtime.stores.read() as store:
+        state = store.state()
+    assert state.assigned_revision == state.fleet_revision == state.vacated_revision
