@@ -4,8 +4,9 @@ The load tool runs on the machine it measures, so what it spends competes with t
 with :mod:`httpx` it spent some 3 ms of CPU a request on a 2-core box (nine tenths of it in
 httpx, httpcore, h11 and anyio), as much as the server it measured.  This client does only
 what the tool needs, on loopback: one request at a time on a connection, a JSON or empty body,
-responses framed by ``Content-Length`` or chunked (or, without either, by the server closing),
-a timeout per request.  No TLS, proxies, redirects, cookies or compression.
+responses framed by ``Content-Length`` or chunked (or, without either, by the server closing;
+none for 204 and 304), a timeout per request.  No TLS, proxies, redirects, cookies,
+compression, ``HEAD``, or interim (1xx) responses, which it never asks for and refuses.
 
 Failures raise :class:`TransportError` subclasses named as httpx names them (the tool reports
 errors by kind): :class:`ConnectError`, :class:`ConnectTimeout`, :class:`ReadTimeout`,
@@ -122,7 +123,7 @@ class Connection(asyncio.Protocol):
 
     def data_received(self, data: bytes) -> None:
         self._buffer += data
-        if self._waiter is None:  # nothing was asked: the stream is out of step
+        if self._waiter is None or self._waiter.done():  # nothing asked: out of step
             self._reusable = False
         elif not self._waiter.done():
             try:
@@ -193,6 +194,8 @@ class Connection(asyncio.Protocol):
             return await waiter
         finally:
             timer.cancel()
+            if waiter.cancelled() or not waiter.done():
+                self.close()  # cancelled mid-request: its response may still come
             self._waiter = None
 
     def close(self) -> None:
@@ -243,8 +246,12 @@ class Connection(asyncio.Protocol):
         parts = lines[0].split(b" ", 2)
         if len(parts) < 2 or not parts[0].startswith(b"HTTP/1.") or not parts[1].isdigit():
             raise RemoteProtocolError(f"not an HTTP/1.1 status line: {lines[0][:80]!r}")
+        status = int(parts[1])
+        if status < 200:
+            raise RemoteProtocolError(f"an interim response ({status}), which nobody asked for")
         length: int | None = None
         chunked = False
+        framings = 0
         for line in lines[1:]:
             name, sep, value = line.partition(b":")
             if not sep:
@@ -254,13 +261,19 @@ class Connection(asyncio.Protocol):
                 if not value.isdigit():
                     raise RemoteProtocolError(f"a bad Content-Length: {value[:20]!r}")
                 length = int(value)
+                framings += 1
             elif name == b"transfer-encoding":
                 chunked = value.lower().endswith(b"chunked")
+                framings += 1
             elif name == b"connection" and value.lower() == b"close":
                 self._reusable = False
-        if length is None and not chunked:
-            self._reusable = False  # framed by the close
-        return int(parts[1]), start, length, chunked
+        if status in (204, 304):  # no body, by definition, whatever the headers say
+            return status, start, 0, False
+        if (length is None and not chunked) or framings > 1:
+            # Framed by the close; or framed twice (chunked wins), after which RFC 9112 has
+            # the connection closed.
+            self._reusable = False
+        return status, start, length, chunked
 
 
 def _dechunk(buf: bytearray, start: int) -> tuple[bytes, int] | None:

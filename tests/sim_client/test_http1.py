@@ -224,3 +224,63 @@ def test_a_target_that_is_not_plain_http_is_refused() -> None:
     with pytest.raises(ValueError, match="url"):
         Target.of("https://127.0.0.1/")
     assert Target("::1", 9, "/").authority == "[::1]:9"
+
+
+def test_bodiless_statuses_double_framing_and_interim_responses() -> None:
+    for head, reusable in (
+        (b"HTTP/1.1 204 No Content\r\n\r\n", True),
+        (b"HTTP/1.1 304 Not Modified\r\nContent-Length: 10\r\n\r\n", True),
+    ):
+        conn = Connection()
+        loop = asyncio.new_event_loop()
+        try:
+            conn._waiter = waiter = loop.create_future()
+            conn.data_received(head)
+            assert waiter.done() and waiter.result().content == b""
+            assert conn.reusable is reusable
+        finally:
+            loop.close()
+    conn = Connection()
+    loop = asyncio.new_event_loop()
+    try:
+        conn._waiter = waiter = loop.create_future()
+        both = b"Content-Length: 3\r\nTransfer-Encoding: chunked\r\n\r\n2\r\nok\r\n0\r\n\r\n"
+        conn.data_received(b"HTTP/1.1 200 OK\r\n" + both)
+        assert waiter.result().content == b"ok" and not conn.reusable  # chunked wins; closed
+        conn = Connection()
+        conn._waiter = waiter = loop.create_future()
+        conn.data_received(b"HTTP/1.1 100 Continue\r\n\r\n")
+        assert isinstance(waiter.exception(), RemoteProtocolError)
+    finally:
+        loop.close()
+
+
+def test_a_request_cancelled_mid_flight_retires_its_connection() -> None:
+    async def handler(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        await _read_request(reader)
+        await asyncio.sleep(0.3)
+        writer.write(b"HTTP/1.1 200 OK\r\nContent-Length: 1\r\n\r\n1")
+        await writer.drain()
+
+    async def main() -> None:
+        server, target = await _serve(handler)
+        conn = await open_connection(target, timeout=5.0)
+        with pytest.raises(TimeoutError):
+            await asyncio.wait_for(conn.request("GET", target, timeout=5.0), 0.05)
+        assert not conn.reusable  # its late answer would be taken for the next request's
+        server.close()
+
+    _run(main())
+
+
+def test_bytes_after_a_whole_response_retire_the_connection() -> None:
+    conn = Connection()
+    loop = asyncio.new_event_loop()
+    try:
+        conn._waiter = waiter = loop.create_future()
+        conn.data_received(b"HTTP/1.1 200 OK\r\nContent-Length: 0\r\n\r\n")
+        assert waiter.done() and conn.reusable
+        conn.data_received(b"HTTP/1.1 200 OK\r\n")  # before the caller took its answer
+        assert not conn.reusable
+    finally:
+        loop.close()
