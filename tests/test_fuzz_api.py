@@ -273,6 +273,11 @@ def test_no_generated_request_gets_a_server_error(sqlite_url: str) -> None:
         project = config.projects.get_default()
         project.generation.with_security_parameters = False
         project.checks.negative_data_rejection.expected_statuses = REJECTIONS
+        # Each phase has its own copy of the defaults, which comes first when a case's checks
+        # are configured: set there too, or a 413 in a phase still fails the check.
+        for phase in ("examples", "coverage", "fuzzing", "stateful"):
+            checks = project.phases.get_by_name(name=phase).checks
+            checks.negative_data_rejection.expected_statuses = REJECTIONS
         schema = schemathesis.openapi.from_dict(client.get("/openapi.json").json(), config=config)
         schema.app = app
         schema.location = "/openapi.json"

@@ -223,7 +223,10 @@ def matches(expected: str, actual: str) -> bool:
         given = [float(g) for g in found.groups()]
     except ValueError:
         return False
-    return all(math.isclose(a, b, rel_tol=_REL_TOL) for a, b in zip(shown, given, strict=True))
+    return all(
+        math.isclose(a, b, rel_tol=_REL_TOL, abs_tol=1e-12)
+        for a, b in zip(shown, given, strict=True)
+    )
 
 
 # -- running ------------------------------------------------------------------------------
