@@ -24,6 +24,8 @@ only when there is something to write (:func:`up_to_date`).
 
 from __future__ import annotations
 
+import asyncio
+import logging
 from collections.abc import AsyncIterator, Callable, Iterator
 from typing import Annotated, TypeVar
 
@@ -33,7 +35,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.auth import Access
 from app.dispatching.schemas import AssignmentPublic
-from app.dispatching.service import Current, Dispatcher, vehicle_since
+from app.dispatching.service import Current, Dispatcher
 from app.runtime import Runtime
 from app.store import AssignmentView, IngestView, Store
 
@@ -49,10 +51,13 @@ __all__ = [
     "VehicleIdDep",
     "WriteGateDep",
     "as_vehicle",
+    "reassign_soon",
     "runtime_of",
     "up_to_date",
     "vehicle_assignment",
 ]
+
+log = logging.getLogger("hailfleet")
 
 T = TypeVar("T")
 
@@ -205,6 +210,30 @@ async def up_to_date(
         await run_in_threadpool(dispatcher.wait_for_plan)
 
 
+def reassign_soon(runtime: Runtime) -> None:
+    """Have the fleet reassigned in the background, once (a reassignment already pending in
+    this process covers the request): after a committed batch that opened a waiting slot,
+    which can give any free vehicle a new order though none of them changed.  A vehicle's read
+    needs only the assignments made since its own change (:func:`vehicle_assignment`), so
+    without this the slot would wait for a read that needs them.
+    """
+    if runtime.reassigning is not None and not runtime.reassigning.done():
+        runtime.reassign_again = True
+        return
+
+    async def reassign() -> None:
+        try:
+            while True:
+                runtime.reassign_again = False
+                await up_to_date(runtime, assign=True, bounded=False)
+                if not runtime.reassign_again:
+                    return
+        except Exception:
+            log.exception("the reassignment after an opened slot failed")
+
+    runtime.reassigning = asyncio.get_running_loop().create_task(reassign())
+
+
 async def current(request: Request, runtime: RuntimeDep) -> Current:
     """The plan and the assignments brought up to date (they may be computed and stored)."""
     return await up_to_date(runtime, assign=True, held=bool(request.scope.get(_TURN)))
@@ -261,7 +290,7 @@ async def vehicle_assignment(
             if runtime.refusal(token, "vehicle", vehicle_id, lookup=lookup) is not None:
                 return None
             found = dispatcher.assignment_if_current(store, view, vehicle_id)
-            return vehicle_since(view) if found is None else found
+            return view.changed_revision if found is None else found
 
     found = await run_in_threadpool(quick)
     if isinstance(found, AssignmentPublic):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 from dataclasses import dataclass, field
 
@@ -36,6 +37,10 @@ class Runtime:
     metrics: Metrics = field(default_factory=Metrics)
     write_gate: WriteGate = field(init=False)
     group_commit: GroupCommit = field(init=False)
+    # The background reassignment after an opened slot (app.deps.reassign_soon), and whether
+    # another slot opened while it ran.
+    reassigning: asyncio.Task[None] | None = field(default=None, init=False)
+    reassign_again: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
         self.write_gate = WriteGate(self.stores.writer_slots, timeout=POOL_TIMEOUT_S)

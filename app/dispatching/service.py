@@ -95,7 +95,6 @@ __all__ = [
     "planner_prior",
     "prior_of",
     "replan_due",
-    "vehicle_since",
 ]
 
 log = logging.getLogger("hailfleet")
@@ -737,7 +736,7 @@ class Dispatcher:
         and stands for the placed fleet.
         """
         horizon = self._horizon_at(view.state.clock)
-        if _stale(view.state, horizon, vehicle_since(view)):
+        if _stale(view.state, horizon, view.changed_revision):
             return None
         if view.plan_status != "done" or view.plan_vehicles is None:
             return None
@@ -879,15 +878,6 @@ class Dispatcher:
             evidence_age_s=_age(store.state().clock, evidence_times(net, stats)[n]),
             half_life_s=self.ctx.settings.half_life_s,
         )
-
-
-def vehicle_since(view: AssignmentView) -> int:
-    """The fleet revision a vehicle's assignment read needs the assignments made since: its
-    own last change that can change them, or the last opening of a waiting slot (which can
-    give any vehicle a new order), whichever is later.  Other changes since are assigned by
-    the next read that needs them: the changed vehicle's own, or a fleet-wide one.
-    """
-    return max(view.changed_revision, view.state.vacated_revision)
 
 
 def _stale(state: StateRow, horizon: int, since: int | None = None) -> bool:

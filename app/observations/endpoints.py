@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response
 
-from app.deps import CredentialsDep, as_vehicle, runtime_of
+from app.deps import CredentialsDep, as_vehicle, reassign_soon, runtime_of
 from app.errors import (
     Conflict,
     Forbidden,
@@ -63,10 +63,23 @@ async def post_observations(
     except UnicodeDecodeError:
         text = None
 
+    vacated: list[bool] = []
+
     def work(store: Store, vid: str, view: IngestView) -> BatchAck:
-        return service.ingest(store, runtime, vid, body, text=text, view=view)
+        vacated.clear()  # a group that failed is tried again, batch by batch
+        return service.ingest(
+            store,
+            runtime,
+            vid,
+            body,
+            text=text,
+            view=view,
+            on_slot_vacated=lambda: vacated.append(True),
+        )
 
     ack = await as_vehicle(runtime, vehicle_id, credentials, work)
     if not ack.duplicate:  # counted once committed (a group's commit can still fail)
         runtime.metrics.observations.inc(ack.observations)
+    if vacated:
+        reassign_soon(runtime)
     return Response(ack.model_dump_json(), media_type="application/json")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -33,6 +34,7 @@ def ingest(
     *,
     text: str | None = None,
     view: IngestView | None = None,
+    on_slot_vacated: Callable[[], None] | None = None,
 ) -> BatchAck:
     """Accept `batch` from the vehicle, or acknowledge it again if it is a retry.
 
@@ -61,6 +63,10 @@ def ingest(
     view
         :meth:`app.store.Store.ingest_view` of the vehicle, read in this transaction (by the
         caller that checked the token with it); read here if not given.
+    on_slot_vacated
+        Called (in the transaction) when the batch opens a waiting slot
+        (:func:`slot_vacated`): the caller has the fleet reassigned once it has committed, so
+        that the slot is given again without waiting for a read that needs it.
     """
     settings = ctx.settings
     if text is None:
@@ -119,6 +125,8 @@ def ingest(
         slot_vacated=vacated,
         clock_start=settings.clock_start_s,
     )
+    if vacated and on_slot_vacated is not None:
+        on_slot_vacated()
     return BatchAck(seq=batch.seq, duplicate=False, observations=delta.observations, clock=clock)
 
 
@@ -229,7 +237,8 @@ def slot_vacated(new: VehicleRow, order: OrderRow | None) -> bool:
     """Whether a vehicle that held a waiting slot (its order) has left the free fleet: the
     slot is open, and another vehicle's order can change without any change of its own.
 
-    Every read then needs a reassignment made since (``vacated_revision``); the fleet's other
-    changes (a vehicle placed, freed, done with its route) change that vehicle's own order.
+    The fleet is then reassigned in the background (:func:`app.deps.reassign_soon`; the
+    revision is kept as ``vacated_revision``); the fleet's other changes (a vehicle placed,
+    freed, done with its route) change that vehicle's own order, which its next read makes.
     """
     return order is not None and order.kind == "wait" and new.state != "free"

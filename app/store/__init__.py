@@ -116,7 +116,7 @@ class StateRow:
     assigned_revision: int
     assigned_horizon: int
     # The fleet revision of the last change that opened a waiting slot (a vehicle holding one
-    # left the free fleet): every vehicle's read needs assignments made since.
+    # left the free fleet; the fleet is then reassigned in the background).
     vacated_revision: int
 
 

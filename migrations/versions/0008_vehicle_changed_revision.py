@@ -8,10 +8,10 @@ Create Date: 2026-12-18
 A vehicle's assignment read needs the assignments made since its own last change that can
 change them (``vehicles.changed_revision``), not since anyone's: under a fleet that changes all
 the time most reads are then answered from one snapshot.  A vehicle that held a waiting slot
-and left the free fleet opens the slot, which can change any vehicle's order: every read
-needs the assignments made since ``service_state.vacated_revision`` too.  Both start at the
-fleet's current revision, as if every vehicle had just changed: the first read of each waits
-for assignments made after the upgrade, as every read did before it.
+and left the free fleet opens the slot, which can change any vehicle's order: the revision is
+recorded (``service_state.vacated_revision``) and the fleet reassigned in the background.
+Both start at the fleet's current revision, as if every vehicle had just changed: the first
+read of each waits for assignments made after the upgrade, as every read did before it.
 """
 
 from __future__ import annotations

@@ -603,8 +603,9 @@ def test_a_slot_left_by_a_waiting_vehicle_is_given_again_by_the_next_read(
     client: TestClient,
 ) -> None:
     """A vehicle that held a waiting slot and leaves the free fleet opens the slot, which can
-    change another vehicle's order with no change of its own: the next read of any vehicle
-    has the fleet assigned again, and the slot goes to a free vehicle."""
+    change another vehicle's order with no change of its own: the fleet is assigned again in
+    the background once the report commits, no read needed, and the slot goes to a free
+    vehicle."""
     runtime = _runtime(client)
     nodes = [n["id"] for n in client.get("/v1/network").json()["nodes"]]
     vehicles = [register(client, name) for name in ("a", "b", "c")]
@@ -646,9 +647,13 @@ def test_a_slot_left_by_a_waiting_vehicle_is_given_again_by_the_next_read(
         headers=auth_a,
     )
     assert r.status_code == 200, r.text
-    # a, serving, does not ask; b and c do.
+    deadline = time.monotonic() + 10.0
+    while True:  # nobody reads meanwhile: a, serving, does not ask, and b and c not yet
+        with runtime.stores.read() as store:
+            state = store.state()
+        if state.assigned_revision == state.fleet_revision or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert state.assigned_revision == state.fleet_revision == state.vacated_revision
     b, c = order(1), order(2)
     assert "wait" in (b["kind"], c["kind"]), (b, c)
-    with runtime.stores.read() as store:
-        state = store.state()
-    assert state.assigned_revision == state.fleet_revision == state.vacated_revision
