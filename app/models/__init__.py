@@ -177,9 +177,6 @@ class ServiceState(Base):
     fleet_revision: Mapped[int] = mapped_column(BigInteger, default=0)
     assigned_revision: Mapped[int] = mapped_column(BigInteger, default=-1)
     assigned_horizon: Mapped[int] = mapped_column(BigInteger, default=-1)
-    # The fleet revision of the last report that opened a waiting slot (after which the fleet
-    # is reassigned in the background: app.deps.reassign_soon).
-    vacated_revision: Mapped[int] = mapped_column(BigInteger, default=0)
     # The half-life the forgetting sums were accumulated with (None: none are kept).
     half_life_s: Mapped[float | None] = mapped_column(Float, nullable=True)
     # False after migration 0007 on a database with a log: node_stats.window_us is still to be

@@ -122,7 +122,6 @@ def ingest(
         vehicle_id,
         batch.event_time,
         fleet_changed=changed,
-        slot_vacated=vacated,
         clock_start=settings.clock_start_s,
     )
     if vacated and on_slot_vacated is not None:
@@ -237,8 +236,8 @@ def slot_vacated(new: VehicleRow, order: OrderRow | None) -> bool:
     """Whether a vehicle that held a waiting slot (its order) has left the free fleet: the
     slot is open, and another vehicle's order can change without any change of its own.
 
-    The fleet is then reassigned in the background (:func:`app.deps.reassign_soon`; the
-    revision is kept as ``vacated_revision``); the fleet's other changes (a vehicle placed,
-    freed, done with its route) change that vehicle's own order, which its next read makes.
+    The fleet is then reassigned in the background (:func:`app.deps.reassign_soon`); the
+    fleet's other changes (a vehicle placed, freed, done with its route) change that vehicle's
+    own order, which its next read makes.
     """
     return order is not None and order.kind == "wait" and new.state != "free"

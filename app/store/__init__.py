@@ -115,9 +115,6 @@ class StateRow:
     fleet_revision: int
     assigned_revision: int
     assigned_horizon: int
-    # The fleet revision of the last change that opened a waiting slot (a vehicle holding one
-    # left the free fleet; the fleet is then reassigned in the background).
-    vacated_revision: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -272,7 +269,6 @@ class Store(Protocol):
         *,
         fleet_changed: bool,
         clock_start: float,
-        slot_vacated: bool = False,
     ) -> float:
         """Record a batch of the vehicle at `event_time`, move the clock, bump the revisions.
 
@@ -281,9 +277,8 @@ class Store(Protocol):
         the vehicles that reported (a quorum of two: one shuttle cannot drag it); while only
         one vehicle has reported, its L_v if it is the only registered vehicle.  It never
         goes back.  With `fleet_changed` the fleet revision moves on too, and the vehicle's
-        ``changed_revision`` becomes the new one (its reads then need assignments made since);
-        with `slot_vacated` (a change too) the state's ``vacated_revision`` as well.  Returns
-        the clock.
+        ``changed_revision`` becomes the new one (its reads then need assignments made since).
+        Returns the clock.
         """
         ...
 

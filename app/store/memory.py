@@ -45,7 +45,6 @@ _SCALARS = frozenset(
         "fleet_revision",
         "assigned_revision",
         "assigned_horizon",
-        "vacated_revision",
         "next_plan_id",
         "network",
         "network_name",
@@ -68,7 +67,6 @@ class _Tables:
     fleet_revision: int = 0
     assigned_revision: int = -1
     assigned_horizon: int = -1
-    vacated_revision: int = 0
     batches: dict[tuple[str, int], tuple[str, int, str]] = field(default_factory=dict)
     pedestrians: Counter[int] = field(default_factory=Counter)
     window_us: Counter[int] = field(default_factory=Counter)
@@ -135,7 +133,6 @@ class MemoryStore:
             t.fleet_revision,
             t.assigned_revision,
             t.assigned_horizon,
-            t.vacated_revision,
         )
 
     def current_network(self) -> tuple[int, Network]:
@@ -265,7 +262,6 @@ class MemoryStore:
         *,
         fleet_changed: bool,
         clock_start: float,
-        slot_vacated: bool = False,
     ) -> float:
         self._keep_scalars()
         t = self._t
@@ -290,8 +286,6 @@ class MemoryStore:
         if fleet_changed:
             self._keep(t.changed, vehicle_id)
             t.changed[vehicle_id] = t.fleet_revision
-        if slot_vacated:
-            t.vacated_revision = t.fleet_revision
         return t.clock
 
     def stats(self, network_id: int, net: Network) -> Stats:

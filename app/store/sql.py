@@ -81,7 +81,6 @@ _STATE_SELECT = select(
     ServiceState.fleet_revision,
     ServiceState.assigned_revision,
     ServiceState.assigned_horizon,
-    ServiceState.vacated_revision,
 ).where(ServiceState.id == 1)
 _STATE = Precompiled(_STATE_SELECT)
 # FOR NO KEY UPDATE, the lock the UPDATE takes anyway; a no-op on SQLite, whose writers are
@@ -135,10 +134,6 @@ def _advance(greatest: Any) -> Any:
             started=True,
             revision=state.revision + 1,
             fleet_revision=state.fleet_revision + bindparam("b_fleet"),
-            vacated_revision=case(
-                (bindparam("b_vacated") == 1, state.fleet_revision + bindparam("b_fleet")),
-                else_=state.vacated_revision,
-            ),
         )
         .returning(state.clock)
     )
@@ -579,7 +574,7 @@ class SqlStore:
     def state(self, *, for_update: bool = False) -> StateRow:
         row = (_STATE_FOR_UPDATE if for_update else _STATE).execute(self._conn).first()
         assert row is not None, "service_state is created by the first migration's seed"
-        return StateRow(float(row[0]), bool(row[1]), *row[2:7])
+        return StateRow(float(row[0]), bool(row[1]), *row[2:6])
 
     def current_network(self) -> tuple[int, Network]:
         row, net = self._current()
@@ -609,16 +604,16 @@ class SqlStore:
 
     def assignment_view(self, vehicle_id: str) -> AssignmentView:
         row = _P_VIEW.execute(self._conn, {"b_id": vehicle_id}).one()
-        order = None if row[13] is None else _order(row[13:])
+        order = None if row[12] is None else _order(row[12:])
         return AssignmentView(
-            state=StateRow(float(row[0]), bool(row[1]), *row[2:7]),
-            network_id=int(row[7]),
-            token_hash=None if row[8] is None else str(row[8]),
+            state=StateRow(float(row[0]), bool(row[1]), *row[2:6]),
+            network_id=int(row[6]),
+            token_hash=None if row[7] is None else str(row[7]),
             order=order,
-            plan_status=row[9],
-            plan_vehicles=row[10],
-            placed=int(row[11]),
-            changed_revision=int(row[12] or 0),
+            plan_status=row[8],
+            plan_vehicles=row[9],
+            placed=int(row[10]),
+            changed_revision=int(row[11] or 0),
         )
 
     def ingest_view(self, vehicle_id: str) -> IngestView:
@@ -777,14 +772,12 @@ class SqlStore:
         *,
         fleet_changed: bool,
         clock_start: float,
-        slot_vacated: bool = False,
     ) -> float:
         params = {
             "b_vehicle": vehicle_id,
             "b_time": event_time,
             "b_start": clock_start,
             "b_fleet": 1 if fleet_changed else 0,
-            "b_vacated": 1 if slot_vacated else 0,
         }
         clock = float(_ADVANCE.execute(self._conn, params).scalar_one())
         if fleet_changed and self._dialect() != "postgresql":

@@ -654,6 +654,6 @@ def test_a_slot_left_by_a_waiting_vehicle_is_given_again_by_the_next_read(
         if state.assigned_revision == state.fleet_revision or time.monotonic() > deadline:
             break
         time.sleep(0.02)
-    assert state.assigned_revision == state.fleet_revision == state.vacated_revision
+    assert state.assigned_revision == state.fleet_revision
     b, c = order(1), order(2)
     assert "wait" in (b["kind"], c["kind"]), (b, c)
