@@ -259,11 +259,26 @@ def test_a_lost_stream_shows_in_the_badge_and_reconnects(page: Page, server: Ser
             ws.connect_to_server()
 
     page.page.route_web_socket("**/v1/stream", handler)
+    # Every state the badge shows, as it changes: on a slow machine the page can be live again
+    # between a wait for "polling" and a read of the badge's text.
+    page.page.add_init_script(_RECORD_STATUSES)
     page.page.goto(f"{server.url}/dashboard#token={VIEWER}")
-    page.page.wait_for_selector("#status[data-state='polling']")
-    assert "lost" in page.page.text_content("#status")
     page.page.wait_for_selector("#status[data-state='live']")
+    shown = page.page.evaluate("window.__statuses")
+    assert any(state == "polling" and "lost" in text for state, text in shown), shown
     assert len(opened) >= 2
+
+
+_RECORD_STATUSES = """
+window.__statuses = [];
+document.addEventListener("DOMContentLoaded", () => {
+  const badge = document.getElementById("status");
+  const note = () => window.__statuses.push([badge.dataset.state, badge.textContent]);
+  note();
+  new MutationObserver(note).observe(
+    badge, {attributes: true, childList: true, characterData: true, subtree: true});
+});
+"""
 
 
 def test_without_the_stream_the_page_polls(page: Page, server: Server) -> None:
