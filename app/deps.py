@@ -189,16 +189,10 @@ async def up_to_date(
     """
     dispatcher = Dispatcher(runtime)
 
-    def first() -> Current | int | None:
-        found = dispatcher.fresh(assign=assign, since=since)
-        if found is not None or not assign or since is not None:
-            return found
-        return dispatcher.fleet_revision()
-
-    found = await run_in_threadpool(first)
+    found = await run_in_threadpool(dispatcher.fresh_or_revision, assign=assign, since=since)
     if isinstance(found, Current):
         return found
-    if found is not None:
+    if assign and since is None:
         since = found
     if held:
         return await run_in_threadpool(dispatcher.refresh, assign=assign, since=since)

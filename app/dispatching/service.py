@@ -642,15 +642,19 @@ class Dispatcher:
         when the fleet did); they need no turn at the write gate.  ``None`` calls for
         :meth:`refresh`.  `since` as for :meth:`try_refresh`.
         """
+        found = self.fresh_or_revision(assign=assign, since=since)
+        return found if isinstance(found, Current) else None
+
+    def fresh_or_revision(self, *, assign: bool = True, since: int | None = None) -> Current | int:
+        """:meth:`fresh`, or instead of None the fleet revision its read found (what a
+        `since` is pinned to), from the same snapshot."""
         with self.stores.read() as store:
             network_id, net = store.current_network()
             state = store.state()
             horizon = self._horizon_at(state.clock)
             plan = store.plan(network_id, horizon)
-            if not _standing(plan, store):
-                return None
-            if assign and _stale(state, horizon, since):
-                return None
+            if not _standing(plan, store) or (assign and _stale(state, horizon, since)):
+                return state.fleet_revision
             return Current(plan, network_id, net, horizon)
 
     def fleet_revision(self) -> int:
