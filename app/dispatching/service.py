@@ -602,6 +602,7 @@ class Dispatcher:
             if placed
             else None
         )
+        changed: list[OrderRow] = []
         for i, v in enumerate(placed):
             assert result is not None
             kind = ORDER_OF_ASSIGNMENT[result.kind[i]]
@@ -614,25 +615,12 @@ class Dispatcher:
                 new = (kind, None, tuple(int(x) for x in net.routes[result.route[i]]))
             else:
                 new = (kind, None, ())
-            self._store(store, v.id, horizon, new, orders.get(v.id))
+            changed.extend(_changed(v.id, horizon, new, orders.get(v.id)))
         for v in vehicles:
             if v.node_index is None:
-                self._store(store, v.id, horizon, ("idle", None, ()), orders.get(v.id))
+                changed.extend(_changed(v.id, horizon, ("idle", None, ()), orders.get(v.id)))
+        store.put_orders(changed)
         store.mark_assigned(horizon, fleet_revision)
-
-    def _store(
-        self,
-        store: Store,
-        vehicle_id: str,
-        horizon: int,
-        new: tuple[OrderKind, int | None, tuple[int, ...]],
-        old: OrderRow | None,
-    ) -> None:
-        kind, node, route = new
-        if old is None:
-            store.put_order(OrderRow(vehicle_id, horizon, kind, node, route, 1))
-        elif (old.horizon, old.kind, old.node_index, old.route) != (horizon, kind, node, route):
-            store.put_order(OrderRow(vehicle_id, horizon, kind, node, route, old.version + 1))
 
     def fresh(self, *, assign: bool = True, since: int | None = None) -> Current | None:
         """The current plan (and, with `assign`, assignments) if nothing needs bringing up to
@@ -889,6 +877,22 @@ def _stale(state: StateRow, horizon: int, since: int | None = None) -> bool:
     the fleet's revision `since` (default: its last change)."""
     wanted = state.fleet_revision if since is None else min(since, state.fleet_revision)
     return state.assigned_revision < wanted or state.assigned_horizon != horizon
+
+
+def _changed(
+    vehicle_id: str,
+    horizon: int,
+    new: tuple[OrderKind, int | None, tuple[int, ...]],
+    old: OrderRow | None,
+) -> list[OrderRow]:
+    """The vehicle's `new` order as a row to store (its version bumped), unless it is its
+    `old` one."""
+    kind, node, route = new
+    if old is None:
+        return [OrderRow(vehicle_id, horizon, kind, node, route, 1)]
+    if (old.horizon, old.kind, old.node_index, old.route) != (horizon, kind, node, route):
+        return [OrderRow(vehicle_id, horizon, kind, node, route, old.version + 1)]
+    return []
 
 
 def _time_or_none(value: float) -> float | None:

@@ -406,9 +406,10 @@ class MemoryStore:
     def orders(self) -> dict[str, OrderRow]:
         return dict(self._t.orders)
 
-    def put_order(self, order: OrderRow) -> None:
-        self._keep(self._t.orders, order.vehicle_id)
-        self._t.orders[order.vehicle_id] = order
+    def put_orders(self, orders: Sequence[OrderRow]) -> None:
+        for order in orders:
+            self._keep(self._t.orders, order.vehicle_id)
+            self._t.orders[order.vehicle_id] = order
 
     def lock_assignments(self, *, wait: bool = True) -> bool:
         """Always taken: transactions are serialised by the stores' lock."""

@@ -13,6 +13,7 @@ import os
 import threading
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from contextlib import contextmanager
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -494,7 +495,13 @@ _MARK_ASSIGNED = Precompiled(
 
 
 def _order(row: Any) -> OrderRow:
-    return OrderRow(row[0], row[1], row[2], row[3], tuple(json.loads(row[4])), row[5])
+    return OrderRow(row[0], row[1], row[2], row[3], _route(row[4]), row[5])
+
+
+@lru_cache(maxsize=4096)
+def _route(text: str) -> tuple[int, ...]:
+    """A stored route's links (routes are few: a network's candidates, read over and over)."""
+    return tuple(json.loads(text))
 
 
 def _plan(row: Any) -> PlanRow:
@@ -932,16 +939,24 @@ class SqlStore:
     def orders(self) -> dict[str, OrderRow]:
         return {row[0]: _order(row) for row in _P_ORDERS.execute(self._conn).all()}
 
-    def put_order(self, order: OrderRow) -> None:
-        params = {
-            "b_vehicle": order.vehicle_id,
-            "b_horizon": order.horizon,
-            "b_kind": order.kind,
-            "b_node": order.node_index,
-            "b_route": json.dumps(list(order.route)),
-            "b_version": order.version,
-        }
-        (_INSERT_ORDER if order.version == 1 else _UPDATE_ORDER).execute(self._conn, params)
+    def put_orders(self, orders: Sequence[OrderRow]) -> None:
+        new: list[dict[str, Any]] = []
+        changed: list[dict[str, Any]] = []
+        for order in orders:
+            (new if order.version == 1 else changed).append(
+                {
+                    "b_vehicle": order.vehicle_id,
+                    "b_horizon": order.horizon,
+                    "b_kind": order.kind,
+                    "b_node": order.node_index,
+                    "b_route": json.dumps(list(order.route)),
+                    "b_version": order.version,
+                }
+            )
+        if new:
+            _INSERT_ORDER.executemany(self._conn, new)
+        if changed:
+            _UPDATE_ORDER.executemany(self._conn, changed)
 
     def lock_assignments(self, *, wait: bool = True) -> bool:
         if self._dialect() != "postgresql":

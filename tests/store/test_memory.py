@@ -274,7 +274,7 @@ def test_a_failed_write_changes_nothing() -> None:
     }
     with pytest.raises(RuntimeError), ctx.stores.write() as store:
         ingest(store, ctx, "va", BatchCreate.model_validate(body))
-        store.put_order(OrderRow("va", 9, "wait", 0, (), 99))
+        store.put_orders([OrderRow("va", 9, "wait", 0, (), 99)])
         raise RuntimeError("fails after every write")
     assert _tables(ctx.stores) == before
     # The same batch then goes through whole, and a retry with another body is a conflict.

@@ -153,7 +153,7 @@ def test_postgres_a_report_that_waited_for_its_vehicle_sees_the_order_given_mean
         stores = client.app.state.runtime.stores  # type: ignore[attr-defined]
         vid, _auth = register(client)
         with stores.write() as store:
-            store.put_order(OrderRow(vid, 0, "wait", 1, (), 1))
+            store.put_orders([OrderRow(vid, 0, "wait", 1, (), 1)])
         found: list[Any] = []
 
         def report() -> None:
@@ -172,7 +172,7 @@ def test_postgres_a_report_that_waited_for_its_vehicle_sees_the_order_given_mean
                     time.sleep(0.02)
                 assert _waiting_on(watcher, "vehicles"), "the report never waited for the row"
             with stores.write() as store:  # an assigner's new order, while the report waits
-                store.put_order(OrderRow(vid, 0, "wait", 2, (), 2))
+                store.put_orders([OrderRow(vid, 0, "wait", 2, (), 2)])
             holder.commit()
         thread.join(10.0)
         assert found and found[0] is not None
