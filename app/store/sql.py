@@ -419,6 +419,20 @@ _WAIT_FOR_PLAN = select(
 _DONE_WAITING_FOR_PLAN = select(
     func.pg_advisory_unlock_shared(bindparam("k1", type_=Integer), bindparam("k2", type_=Integer))
 )
+_P_LINK_STATS = Precompiled(
+    select(LinkStat.link_index, LinkStat.pedestrians, LinkStat.window_us, LinkStat.last_us).where(
+        LinkStat.network_id == bindparam("b_net")
+    )
+)
+_P_NODE_STATS = Precompiled(
+    select(
+        NodeStat.node_index,
+        NodeStat.customers,
+        NodeStat.non_customers,
+        NodeStat.observed_until_us,
+        NodeStat.window_us,
+    ).where(NodeStat.network_id == bindparam("b_net"))
+)
 _P_PLAN = Precompiled(
     select(*_PLAN_COLUMNS).where(
         PlanRecord.network_id == bindparam("b_net"), PlanRecord.horizon == bindparam("b_horizon")
@@ -492,6 +506,13 @@ _MARK_ASSIGNED = Precompiled(
         revision=ServiceState.revision + 1,
     )
 )
+
+
+def _columns(rows: list[Any]) -> tuple[Any, ...]:
+    """The columns of statistics rows: the index as ``intp``, the rest as ``float64`` (every
+    count and microsecond total is exact in it, below 2**53)."""
+    table = np.array(rows, dtype=np.float64)
+    return (table[:, 0].astype(np.intp), *table[:, 1:].T)
 
 
 def _order(row: Any) -> OrderRow:
@@ -792,33 +813,26 @@ class SqlStore:
         return clock
 
     def stats(self, network_id: int, net: Network) -> Stats:
+        params = {"b_net": network_id}
         ped = np.zeros(net.n_links)
         win = np.zeros(net.n_links)
         link_last = np.full(net.n_links, np.nan)
-        for i, p, w, last in self._conn.execute(
-            select(
-                LinkStat.link_index, LinkStat.pedestrians, LinkStat.window_us, LinkStat.last_us
-            ).where(LinkStat.network_id == network_id)
-        ):
+        rows = _P_LINK_STATS.execute(self._conn, params).all()
+        if rows:
+            i, p, w, last = _columns(rows)
             ped[i], win[i] = p, w / 1e6
-            if last >= 0:
-                link_last[i] = last / 1e6
+            seen = last >= 0
+            link_last[i[seen]] = last[seen] / 1e6
         cus = np.zeros(net.n_nodes)
         non = np.zeros(net.n_nodes)
         node_last = np.full(net.n_nodes, np.nan)
         watched = np.zeros(net.n_nodes)
-        for i, c, n, mark, us in self._conn.execute(
-            select(
-                NodeStat.node_index,
-                NodeStat.customers,
-                NodeStat.non_customers,
-                NodeStat.observed_until_us,
-                NodeStat.window_us,
-            ).where(NodeStat.network_id == network_id)
-        ):
+        rows = _P_NODE_STATS.execute(self._conn, params).all()
+        if rows:
+            i, c, n, mark, us = _columns(rows)
             cus[i], non[i], watched[i] = c, n, us / 1e6
-            if mark > 0:
-                node_last[i] = mark / 1e6
+            seen = mark > 0
+            node_last[i[seen]] = mark[seen] / 1e6
         return Stats(ped, win, cus, non, link_last, node_last, watched)
 
     def forgetting_sums(
