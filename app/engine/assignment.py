@@ -67,13 +67,19 @@ class Assignment:
                 f"slot, route and kind must have the same length, got "
                 f"{slot.size}, {route.size} and {len(kind)}"
             )
-        for i, k in enumerate(kind):
-            if k not in _KINDS:
+        n = len(kind)
+        known = np.fromiter((k in _KINDS for k in kind), dtype=np.bool_, count=n)
+        waits = np.fromiter((k == "wait" for k in kind), dtype=np.bool_, count=n)
+        explores = np.fromiter((k == "explore" for k in kind), dtype=np.bool_, count=n)
+        wrong = ~known | ((slot >= 0) != waits) | ((route >= 0) != explores)
+        if wrong.any():
+            i = int(np.argmax(wrong))  # the first vehicle at fault, its first fault
+            k = kind[i]
+            if not known[i]:
                 raise ValueError(f"kind[{i}] = {k!r} is not one of {_KINDS}")
-            if (slot[i] >= 0) != (k == "wait"):
+            if (slot[i] >= 0) != waits[i]:
                 raise ValueError(f"slot[{i}] = {slot[i]} does not fit kind {k!r}")
-            if (route[i] >= 0) != (k == "explore"):
-                raise ValueError(f"route[{i}] = {route[i]} does not fit kind {k!r}")
+            raise ValueError(f"route[{i}] = {route[i]} does not fit kind {k!r}")
         slot.setflags(write=False)
         route.setflags(write=False)
         object.__setattr__(self, "slot", slot)

@@ -315,3 +315,41 @@ def test_explorers_keeping_their_route_continue_and_their_links_count_as_visits(
             beta,
             needs_route=[True, False],
         )
+
+
+def _first_fault(slot: list[int], route: list[int], kind: list[str]) -> str | None:
+    """The reference: the checks vehicle by vehicle, in order, the first fault's message."""
+    kinds = ("wait", "explore", "continue", "serve")
+    for i, k in enumerate(kind):
+        if k not in kinds:
+            return f"kind[{i}] = {k!r} is not one of {kinds}"
+        if (slot[i] >= 0) != (k == "wait"):
+            return f"slot[{i}] = {slot[i]} does not fit kind {k!r}"
+        if (route[i] >= 0) != (k == "explore"):
+            return f"route[{i}] = {route[i]} does not fit kind {k!r}"
+    return None
+
+
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(-1, 3),
+            st.integers(-1, 3),
+            st.sampled_from(["wait", "explore", "continue", "serve", "fly"]),
+        ),
+        max_size=12,
+    )
+)
+@settings(max_examples=300, deadline=None)
+def test_an_assignment_is_refused_for_its_first_fault_as_a_vehicle_by_vehicle_check_would(
+    rows: list[tuple[int, int, str]],
+) -> None:
+    slot, route, kind = ([r[j] for r in rows] for j in range(3))
+    expected = _first_fault(slot, route, kind)  # type: ignore[arg-type]
+    if expected is None:
+        a = Assignment(slot=slot, route=route, kind=tuple(kind))  # type: ignore[arg-type]
+        assert a.slot.tolist() == slot and a.route.tolist() == route and a.kind == tuple(kind)
+    else:
+        with pytest.raises(ValueError) as refused:
+            Assignment(slot=slot, route=route, kind=tuple(kind))  # type: ignore[arg-type]
+        assert str(refused.value) == expected
