@@ -224,8 +224,9 @@ def test_sigkill_mid_stream_loses_no_acknowledged_batch(database_url: str, tmp_p
 
 TAKEN_OVER_S = 2.0
 """The issue's bound on the first answers once the claimer is dead: the request's whole round
-trip, less the time the plan itself took to compute (which the service reports).  What is
-bounded is the takeover: a claimer found gone at once, not after a timeout.  The computation is
+trip, less the time the plan itself took to compute (which the service reports, from its
+inputs read, the writer's lock held: a wait for a connection or a lock is not subtracted).  What
+is bounded is the takeover: a claimer found gone at once, not after a timeout.  The computation is
 not: alone it takes 30 ms on this machine and 0.39 s beside a parallel run of the heaviest
 tests; two full runs here answered 3.4 and 4.2 s after the SIGKILL, before the test told the
 two apart."""
@@ -316,7 +317,7 @@ def test_a_claim_left_by_a_process_killed_mid_plan_is_taken_over_at_once(
             f"waiting replica: answered {after_kill:.2f} s after the claimer's SIGKILL, "
             f"{computing:.2f} s of it computing the plan"
         )
-        assert after_kill - computing < TAKEN_OVER_S, srv.log_tail()
+        assert computing <= after_kill and after_kill - computing < TAKEN_OVER_S, srv.log_tail()
 
         # The service and the claimer of the next horizon both die: once restarted, the
         # service's first answers take the claim over at once.
@@ -336,6 +337,7 @@ def test_a_claim_left_by_a_process_killed_mid_plan_is_taken_over_at_once(
             f"computing the plan), the plan in {took_plan:.2f} s"
         )
         assert order["horizon"] == 1 and plan["horizon"] == 1
-        assert took - computing < TAKEN_OVER_S and took_plan < TAKEN_OVER_S, srv.log_tail()
+        assert computing <= took and took - computing < TAKEN_OVER_S, srv.log_tail()
+        assert took_plan < TAKEN_OVER_S
     finally:
         srv.kill()
