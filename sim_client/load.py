@@ -26,8 +26,9 @@ nothing.
 
 The summary has, per operation, the count, errors, retries, p50 / p99 / max latency and the
 achieved rate against the offered one; errors by kind; the tool's own CPU time (so that a run
-bound by the generator shows as such); and, given the server's process ids (same machine), the
-server's CPU time from ``/proc``.
+bound by the generator shows as such); given the server's process ids (same machine), the
+server's CPU time from ``/proc``; and the seconds of the run whose paced requests had a p99
+over 100 ms, with the slowest (:func:`slow_seconds`).
 """
 
 from __future__ import annotations
@@ -74,7 +75,14 @@ from sim_client.world._sensors import (
     status,
 )
 
-__all__ = ["LoadSummary", "OperationStats", "check_loopback", "run_load", "server_cpu_s"]
+__all__ = [
+    "LoadSummary",
+    "OperationStats",
+    "check_loopback",
+    "run_load",
+    "server_cpu_s",
+    "slow_seconds",
+]
 
 Json = dict[str, Any]
 
@@ -298,6 +306,13 @@ class LoadSummary:
         The server processes measured (with their descendants); empty if none given.
     server_cpu_s : float or None
         Their CPU time over the run; None without `server_pids`, or if one exited during it.
+    slow_seconds, timed_seconds : int
+        Of the run's seconds in which paced requests (reports and assignment reads) began,
+        how many had a p99 latency over 100 ms, and how many there were
+        (:func:`slow_seconds`): a cold start, a stall or a run slow throughout.
+    slowest_seconds : tuple of (int, float)
+        The three seconds with the highest p99 of paced requests, ``(second, p99 ms)``,
+        seconds counted from the first paced request.
     """
 
     url: str
@@ -321,6 +336,9 @@ class LoadSummary:
     start_lag_p99_ms: float
     server_pids: tuple[int, ...] = ()
     server_cpu_s: float | None = None
+    slow_seconds: int = 0
+    timed_seconds: int = 0
+    slowest_seconds: tuple[tuple[int, float], ...] = ()
 
     @property
     def error_count(self) -> int:
@@ -422,6 +440,12 @@ class LoadSummary:
             f"{self.client_cpu_ms_per_request:.2f} ms a request; paced requests started "
             f"{_cell(self.start_lag_p99_ms, '.1f', 0)} ms late (p99)"
         )
+        if self.timed_seconds:
+            worst = ", ".join(f"{t} s: {ms:.0f} ms" for t, ms in self.slowest_seconds)
+            lines.append(
+                f"seconds with p99 of reports and reads over 100 ms: {self.slow_seconds} of "
+                f"{self.timed_seconds}; the slowest: {worst}"
+            )
         if self.client_cores > 0.8:
             lines.append("the load tool was near a full core: its figures may be bound by it")
         return "\n".join(lines)
@@ -437,6 +461,8 @@ class _Recorder:
     issued: int = 0
     registered: int = 0
     seconds: dict[str, list[float]] = field(default_factory=lambda: {op: [] for op in OPERATIONS})
+    # When each paced request (report, assignment read) began, and how long it took.
+    paced: list[tuple[float, float]] = field(default_factory=list)
     op_errors: Counter[str] = field(default_factory=Counter)
     op_retries: Counter[str] = field(default_factory=Counter)
     errors: Counter[str] = field(default_factory=Counter)
@@ -449,6 +475,12 @@ class _Recorder:
             self.exhausted.set()
             raise _Exhausted
         self.issued += 1
+
+    def record(self, op: str, start: float) -> None:
+        took = time.perf_counter() - start
+        self.seconds[op].append(took)
+        if op in _PACED:
+            self.paced.append((start, took))
 
     def fail(self, op: str, error: str) -> None:
         self.op_errors[op] += 1
@@ -569,10 +601,10 @@ async def _call(
             rec.op_retries[op] += 1
             response = await clients.fresh(method, target, headers, payload)
     except TransportError as exc:
-        rec.seconds[op].append(time.perf_counter() - start)
+        rec.record(op, start)
         rec.fail(op, type(exc).__name__)
         return None
-    rec.seconds[op].append(time.perf_counter() - start)
+    rec.record(op, start)
     if response.status_code >= 400:
         rec.fail(op, str(response.status_code))
         return None
@@ -873,6 +905,7 @@ async def _load(
     operations = rec.operations(driving_s, offered)
     paced = sum(operations[op].count for op in _PACED)
     lag_ms = 1000.0 * np.asarray(rec.lag, dtype=float)
+    slow, timed, slowest = slow_seconds(rec.paced)
     return LoadSummary(
         url=urls[0],
         vehicles=vehicles,
@@ -895,7 +928,49 @@ async def _load(
         start_lag_p99_ms=float(np.percentile(lag_ms, 99)) if lag_ms.size else math.nan,
         server_pids=server_pids,
         server_cpu_s=None if server0 is None or server1 is None else server1 - server0,
+        slow_seconds=slow,
+        timed_seconds=timed,
+        slowest_seconds=slowest,
     )
+
+
+def slow_seconds(
+    timed: Sequence[tuple[float, float]], *, over_ms: float = 100.0, worst: int = 3
+) -> tuple[int, int, tuple[tuple[int, float], ...]]:
+    """Requests by the second they began in: how many seconds had a p99 over `over_ms`.
+
+    Parameters
+    ----------
+    timed : sequence of (float, float)
+        Each request's start and latency, in seconds (starts on any one clock).
+    over_ms : float, default 100.0
+        The p99 a second must exceed to count as slow, in milliseconds.
+    worst : int, default 3
+        How many of the slowest seconds to return.
+
+    Returns
+    -------
+    slow, seconds : int
+        Seconds whose p99 exceeded `over_ms`; seconds in which any request began.
+    slowest : tuple of (int, float)
+        The `worst` seconds with the highest p99, as ``(second, p99 ms)`` from the first
+        request's second, highest first.
+
+    Examples
+    --------
+    >>> slow_seconds([(10.0, 0.01), (10.5, 0.02), (11.2, 0.3), (13.9, 0.05)])
+    (1, 3, ((1, 300.0), (3, 50.0), (0, 19.9)))
+    """
+    if not timed:
+        return 0, 0, ()
+    table = np.asarray(timed, dtype=float)
+    second = np.floor(table[:, 0] - table[:, 0].min()).astype(np.intp)
+    p99 = {
+        int(t): float(np.percentile(1000.0 * table[second == t, 1], 99)) for t in np.unique(second)
+    }
+    ranked = sorted(p99.items(), key=lambda item: (-item[1], item[0]))
+    slow = sum(1 for ms in p99.values() if ms > over_ms)
+    return slow, len(p99), tuple((t, round(ms, 1)) for t, ms in ranked[:worst])
 
 
 def run_load(

@@ -26,6 +26,8 @@ from types import TracebackType
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.observations.schemas import BatchCreate
 from app.scenarios import paper_campus_network_data
@@ -38,6 +40,7 @@ from sim_client.load import (
     check_loopback,
     run_load,
     server_cpu_s,
+    slow_seconds,
 )
 from tests.conftest import ADMIN
 from tests.e2e.server import Server, free_port, logged_batches
@@ -194,6 +197,9 @@ def test_twenty_vehicles_for_three_seconds(server: Server) -> None:
     assert 0 <= summary.in_flight <= 20
     assert summary.requests_per_s > 0
     assert 0 < ops["report"].p50_ms <= ops["report"].p99_ms
+    assert 1 <= summary.timed_seconds <= 4 and 0 <= summary.slow_seconds <= summary.timed_seconds
+    assert 1 <= len(summary.slowest_seconds) <= 3
+    assert "seconds with p99 of reports and reads over 100 ms" in summary.format()
     # Every acknowledged report is in the service's event log once; at most one a vehicle was
     # in flight at the stop (committed perhaps, never acknowledged).
     logged = logged_batches(server.database_url)
@@ -477,3 +483,30 @@ def test_poisson_draws_have_the_poisson_mean_and_variance() -> None:
         draws = np.array([_poisson(r, lam) for _ in range(4000)])
         assert abs(draws.mean() - lam) <= 4 * math.sqrt(lam / 4000) + 1e-12, lam
         assert draws.var() == pytest.approx(lam, rel=0.15, abs=1e-12), lam
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(0.0, 30.0), st.floats(0.0, 2.0)), min_size=0, max_size=60),
+    st.floats(1.0, 500.0),
+)
+def test_slow_seconds_are_the_seconds_whose_p99_is_over_the_bound(
+    timed: list[tuple[float, float]], over_ms: float
+) -> None:
+    """Against a reference that buckets the requests one by one."""
+    slow, seconds, slowest = slow_seconds(timed, over_ms=over_ms)
+    if not timed:
+        assert (slow, seconds, slowest) == (0, 0, ())
+        return
+    first = min(start for start, _took in timed)
+    buckets: dict[int, list[float]] = {}
+    for start, took in timed:
+        buckets.setdefault(math.floor(start - first), []).append(1000.0 * took)
+    p99 = {t: float(np.percentile(v, 99)) for t, v in buckets.items()}
+    assert seconds == len(buckets)
+    assert slow == sum(ms > over_ms for ms in p99.values())
+    assert len(slowest) == min(3, len(buckets))
+    assert [ms for _t, ms in slowest] == sorted((round(v, 1) for v in p99.values()), reverse=True)[
+        : len(slowest)
+    ]
+    assert all(round(p99[t], 1) == ms for t, ms in slowest)
