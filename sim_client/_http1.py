@@ -125,7 +125,7 @@ class Connection(asyncio.Protocol):
         self._buffer += data
         if self._waiter is None or self._waiter.done():  # nothing asked: out of step
             self._reusable = False
-        elif not self._waiter.done():
+        else:
             try:
                 response = self._parse(eof=False)
             except RemoteProtocolError as exc:

@@ -490,16 +490,16 @@ class Dispatcher:
 
     def _compute(self, network_id: int, net: Network, horizon: int) -> None:
         s = self.ctx.settings
+        true_counts = None
+        if self.true_counts is not None:
+            by_id = self.true_counts(horizon)
+            true_counts = np.array([by_id.get(n, 0) for n in net.node_ids], dtype=np.float64)
         with self.stores.write() as store:
             n_free = store.free_placed_count()
             n_placed = store.placed_count()
             # Timed from here: the writer's connection and lock are held (a wait for them is
             # not the plan's computation, which `compute_ms` reports).
             start = time.perf_counter()
-            true_counts = None
-            if self.true_counts is not None:
-                by_id = self.true_counts(horizon)
-                true_counts = np.array([by_id.get(n, 0) for n in net.node_ids], dtype=np.float64)
             stats, beliefs = current_beliefs(s, self.planner, store, network_id, net)
             chance = self.planner == "chance_constrained"
             evidence = node_evidence(s, self.planner, stats)
